@@ -1,0 +1,179 @@
+"""The small interfaces every rig and every controller implements.
+
+A *rig* takes a duty command, holds it (zero-order hold) over one sample period ``ts_s`` and
+returns the sample measured at the end of that period. Three implementations share this protocol:
+the in-process simulation (:class:`workbench.rig.SimulatedRig`), the TCP client of a rig
+controller (:class:`workbench.rig.NetworkRig`) and the replay of a recording
+(:class:`workbench.rig.ReplayRig`). A controller sits on top of any of them through
+:func:`workbench.rig.run_closed_loop`, always behind the :class:`workbench.rig.SafetySupervisor`.
+
+Units are SI throughout: force in N, pressure in Pa (gauge), current in A, speed in rad/s,
+position in m, power in W, duty as a fraction in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+#: Channels every rig sample carries, in this order, with their SI unit.
+CHANNEL_UNITS: dict[str, str] = {
+    "t_s": "s",
+    "duty": "1",
+    "force_n": "N",
+    "pressure_a_pa": "Pa",
+    "pressure_b_pa": "Pa",
+    "current_a": "A",
+    "speed_rad_s": "rad/s",
+    "position_m": "m",
+    "supply_power_w": "W",
+}
+
+
+class RigError(RuntimeError):
+    """A rig could not do what was asked (bad state, lost connection, protocol violation)."""
+
+    def __init__(self, message: str, *, reason: str = "error") -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class RigParamError(ValueError):
+    """A rig parameter is missing, unknown or outside its physical range.
+
+    ``field``, ``value`` and ``allowed`` name what was wrong, so the CLI can print one line.
+    """
+
+    def __init__(self, field: str, value: object, allowed: str, unit: str = "") -> None:
+        unit_txt = f" {unit}" if unit else ""
+        super().__init__(f"{field} = {value!r}{unit_txt} is not allowed: expected {allowed}")
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+
+
+class SafetyAbort(RuntimeError):
+    """The safety supervisor stopped the experiment (duty set to 0). Never caught and continued.
+
+    ``reason`` is a short machine-readable code (``force_limit``, ``pressure_limit``,
+    ``stroke_limit``, ``watchdog``, ``connection_lost``, ...), ``detail`` a sentence for people,
+    ``k`` the sample index at which the stop happened.
+    """
+
+    def __init__(self, reason: str, detail: str, k: int) -> None:
+        super().__init__(f"safety stop at sample {k}: {reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+        self.k = k
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One measurement at the end of a sample period.
+
+    ``k`` is the sample index (0 is the state at the start, before any command), ``duty`` the
+    command that was held over the period that ends here (0 for k = 0).
+    """
+
+    k: int
+    t_s: float
+    duty: float
+    force_n: float
+    pressure_a_pa: float
+    pressure_b_pa: float
+    current_a: float
+    speed_rad_s: float
+    position_m: float
+    supply_power_w: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+@runtime_checkable
+class Rig(Protocol):
+    """What every rig offers. ``start`` then ``step`` repeatedly, then ``close``."""
+
+    @property
+    def ts_s(self) -> float:
+        """Sample period in s (the duty is held over it)."""
+        ...
+
+    @property
+    def rig_id(self) -> str:
+        """A stable identifier of the rig (simulation parameters digest, or the hardware's id)."""
+        ...
+
+    def start(self, preload_n: float) -> Sample:
+        """Bring the rig to rest at ``preload_n`` of contact force; return sample k = 0."""
+        ...
+
+    def step(self, duty: float) -> Sample:
+        """Hold ``duty`` over one period and return the sample at its end."""
+        ...
+
+    def close(self) -> None:
+        """Release the rig (the duty goes to 0)."""
+        ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A discrete controller run at the rig's sample period.
+
+    ``reset`` initialises the internal states at equilibrium so that a zero error gives ``u0``
+    (bumpless start); ``step`` takes the set-point and the measured force (both N) and returns
+    the duty command, already limited to the controller's duty limits, with anti-windup handled
+    inside the controller.
+    """
+
+    @property
+    def ts_s(self) -> float: ...
+
+    def reset(self, r_n: float, y_n: float, u0: float) -> None: ...
+
+    def step(self, r_n: float, y_n: float) -> float: ...
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Samples of one experiment as read-only column arrays (``k`` plus :data:`CHANNEL_UNITS`).
+
+    ``events`` lists safety stops and other notable events as dicts with ``k``, ``kind`` and
+    ``detail``; ``n_late`` / ``n_missing`` count samples that arrived late or never (network
+    rig); they are never interpolated.
+    """
+
+    columns: dict[str, np.ndarray]
+    events: tuple[dict, ...] = ()
+    n_late: int = 0
+    n_missing: int = 0
+    aborted: str | None = None
+
+    def __post_init__(self) -> None:
+        lengths = {len(v) for v in self.columns.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"recording columns differ in length: {sorted(lengths)}")
+        for name, values in self.columns.items():
+            arr = np.asarray(values)
+            arr.setflags(write=False)
+            self.columns[name] = arr
+
+    def __len__(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @classmethod
+    def from_samples(cls, samples: list[Sample], **kwargs) -> Recording:
+        names = Sample.field_names()
+        cols = {n: np.array([getattr(s, n) for s in samples], dtype=np.int64 if n == "k" else float)
+                for n in names}
+        return cls(columns=cols, **kwargs)

@@ -1,0 +1,58 @@
+"""The install layout: every package folder is in the explicit list, no bare top-level names."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+FOLDERS = ("rig", "ident", "design", "datasets", "pipelines")
+
+
+def _pyproject() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_every_package_folder_is_listed():
+    tool = _pyproject()["tool"]["setuptools"]
+    listed = set(tool["packages"])
+    mapping = tool["package-dir"]
+    found = set()
+    for folder in FOLDERS:
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder)
+            name = ".".join(("workbench", folder, *rel.parts))
+            found.add(name)
+        assert mapping[f"workbench.{folder}"] == folder
+    assert found <= listed, f"missing from pyproject packages: {sorted(found - listed)}"
+    assert not (ROOT / "workbench").exists(), "a root folder named workbench/ would shadow the package"
+
+
+def test_no_bare_top_level_modules_get_imported(tmp_path):
+    code = (
+        "import sys, workbench.pipelines.cli, workbench.rig, workbench.ident, workbench.design, "
+        "workbench.datasets\n"
+        f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {set(FOLDERS)!r})\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "", f"bare top-level modules imported: {out.stdout}"
+
+
+def test_installed_console_script_runs(tmp_path):
+    exe = shutil.which("workbench")
+    if exe is None:
+        pytest.skip("the workbench console script is not on PATH (package not installed)")
+    version = subprocess.run([exe, "--version"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert version.returncode == 0, version.stderr
+    assert version.stdout.startswith("workbench ")
+    help_ = subprocess.run([exe, "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert help_.returncode == 0
+    for command in ("acquire", "identify", "design", "validate", "run", "ls"):
+        assert command in help_.stdout, f"{command} missing from --help"
