@@ -14,12 +14,11 @@ from dataclasses import dataclass
 from importlib.metadata import version as _dist_version
 from pathlib import Path
 
-import click
 import typer
 from rich.console import Console
+from rich.logging import RichHandler
 from rich.markup import escape
 from typer.core import TyperGroup
-from rich.logging import RichHandler
 
 DIST_NAME = "hybrid-actuator-workbench"
 DEFAULT_STORE = "./workbench-data"
@@ -30,12 +29,14 @@ stdout = Console()
 class _WorkbenchGroup(TyperGroup):
     """Turns domain errors into one line on stderr and exit code 1, under CliRunner too."""
 
-    def invoke(self, ctx: click.Context):
+    def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except domain_errors() as exc:
-            stderr.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
-            raise click.exceptions.Exit(getattr(exc, "exit_code", 1)) from None
+        except Exception as exc:
+            if not isinstance(exc, domain_errors()):
+                raise
+            stderr.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(getattr(exc, "exit_code", 1)) from None
 
 
 app = typer.Typer(
@@ -45,6 +46,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",
 )
 
 
@@ -71,7 +73,7 @@ def _version_callback(value: bool) -> None:
 def _global_options(
     ctx: typer.Context,
     store: Path = typer.Option(
-        None, "--store", envvar="WORKBENCH_STORE", help=f"Store folder [default: {DEFAULT_STORE}]."
+        None, "--store", envvar="WORKBENCH_STORE", help=f"Store folder (default {DEFAULT_STORE})."
     ),
     verbose: int = typer.Option(0, "--verbose", "-v", count=True, help="More log output (repeatable)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only errors on stderr."),
@@ -96,14 +98,15 @@ def domain_errors() -> tuple[type[BaseException], ...]:
     classes: list[type[BaseException]] = []
     for module, names in (
         ("workbench.datasets", ("StoreError",)),
-        ("workbench.rig", ("RigError", "RigParamError", "SafetyAbort")),
+        ("workbench.rig", ("RigError", "RigParamError", "SafetyAbort", "SignalError")),
+        ("workbench.pipelines.energy", ("EnergyTestError",)),
+        ("workbench.design.pid", ("PidParamError",)),
         ("workbench.ident", ("IdentificationError", "IdentDataError")),
         ("workbench.design", ("SpecError", "DesignInfeasibleError", "DesignError")),
         ("workbench.pipelines.errors", ("PipelineError",)),
     ):
-        try:
-            mod = __import__(module, fromlist=list(names))
-        except ImportError:
+        mod = sys.modules.get(module)  # a module that was never imported cannot have raised
+        if mod is None:
             continue
         classes.extend(getattr(mod, n) for n in names if hasattr(mod, n))
     return tuple(classes)
@@ -115,4 +118,4 @@ def main() -> None:
 
 
 # Commands live in their own modules; importing them registers them on ``app``.
-from workbench.pipelines import store_commands  # noqa: E402,F401
+from workbench.pipelines import commands, store_commands  # noqa: E402,F401

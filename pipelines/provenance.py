@@ -24,6 +24,14 @@ STAGE_PACKAGES: dict[str, tuple[str, ...]] = {
     "design": ("workbench.design",),
     "validate": ("workbench.rig", "workbench.design"),
     "energy": ("workbench.rig", "workbench.design"),
+    "report": ("workbench.pipelines",),
+}
+
+
+#: Pipeline modules (besides ``stage_<name>.py``) whose code changes a stage's results.
+STAGE_FILES: dict[str, tuple[str, ...]] = {
+    "validate": ("metrics.py", "scenarios.py"),
+    "energy": ("energy.py",),
 }
 
 
@@ -49,9 +57,10 @@ def code_version(stage: str) -> str:
     h = hashlib.sha256()
     for pkg in STAGE_PACKAGES[stage]:
         h.update(package_digest(pkg).encode())
-    stage_file = Path(__file__).parent / f"stage_{stage}.py"
-    if stage_file.exists():
-        h.update(stage_file.read_bytes())
+    here = Path(__file__).parent
+    for name in (f"stage_{stage}.py", *STAGE_FILES.get(stage, ())):
+        if (here / name).exists():
+            h.update((here / name).read_bytes())
     return f"{dist_version(DIST_NAME)}+{h.hexdigest()[:12]}"
 
 

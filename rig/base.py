@@ -74,7 +74,8 @@ class Sample:
     """One measurement at the end of a sample period.
 
     ``k`` is the sample index (0 is the state at the start, before any command), ``duty`` the
-    command that was held over the period that ends here (0 for k = 0).
+    command that was held over the period that ends here (for k = 0 the duty that holds the rig
+    at its starting equilibrium, e.g. ``SimulatedRig.equilibrium_duty``).
     """
 
     k: int

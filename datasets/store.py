@@ -1,0 +1,950 @@
+"""The versioned artefact store: content-addressed objects plus a SQLite catalog.
+
+Layout under ``root``::
+
+    catalog.sqlite          versions, artefacts, lineage, tags, meta(schema_version) — WAL, synchronous=FULL
+    objects/ab/cdef…        immutable artefact bytes, named by their sha256 (read-only files)
+    tmp/draft-<id>-<rnd>/   a draft being written (same filesystem as objects/, so rename is atomic)
+    tmp/draft-<id>-<rnd>.lock   held (flock) by the process that owns the draft; gc skips locked drafts
+
+Publishing (leaving a :meth:`Store.draft` block) hashes and fsyncs every draft file, writes
+``manifest.json``, then inside one ``BEGIN IMMEDIATE`` transaction renames the files into
+``objects/`` (fsyncing the folders) and inserts the version, its artefacts and its inputs;
+``COMMIT`` is the only point at which the version becomes visible. A crash before it leaves only
+unreferenced objects and a stale draft, which :meth:`Store.gc` removes.
+
+Version ids come from the cache key alone (see :mod:`workbench.datasets.keys`): the same stage,
+parameters, inputs and code version give the same id, and publishing it again is a cache hit that
+writes nothing. Only ``complete`` versions are cache hits; a retry of work whose earlier version was
+``aborted`` or ``incomplete`` gets the id of the next attempt, so nothing is ever overwritten.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import secrets
+import shutil
+import sqlite3
+import stat
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from workbench.datasets import keys
+from workbench.datasets.errors import (
+    AmbiguousIdError,
+    FormatError,
+    InvalidNameError,
+    PublishError,
+    SchemaVersionError,
+    StoreError,
+    UnknownArtefactError,
+    UnknownIdError,
+)
+from workbench.datasets.mcap_io import McapData, McapRecorder, read_mcap
+from workbench.datasets.parquet_io import read_table, write_table
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+STATUSES = ("complete", "aborted", "incomplete")
+MANIFEST_NAME = "manifest.json"
+CATALOG_NAME = "catalog.sqlite"
+_HASH_BLOCK = 1 << 20
+_STALE_NEW_LOCK_S = 3600.0
+
+MEDIA_TYPES = {
+    ".parquet": "application/vnd.apache.parquet",
+    ".mcap": "application/x-mcap",
+    ".json": "application/json",
+    ".png": "image/png",
+    ".svg": "image/svg+xml",
+    ".pdf": "application/pdf",
+    ".html": "text/html",
+    ".txt": "text/plain",
+    ".toml": "application/toml",
+    ".csv": "text/csv",
+}
+
+_SCHEMA_SQL = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS versions (
+    id TEXT PRIMARY KEY,
+    stage TEXT NOT NULL,
+    cache_key TEXT NOT NULL,
+    attempt INTEGER NOT NULL,
+    params TEXT NOT NULL,
+    code_version TEXT NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('complete', 'aborted', 'incomplete')),
+    reason TEXT,
+    created_ns INTEGER NOT NULL
+);
+CREATE INDEX IF NOT EXISTS versions_by_key ON versions (cache_key, attempt);
+CREATE INDEX IF NOT EXISTS versions_by_stage ON versions (stage, created_ns);
+CREATE TABLE IF NOT EXISTS artefacts (
+    version_id TEXT NOT NULL REFERENCES versions (id),
+    name TEXT NOT NULL,
+    sha256 TEXT NOT NULL,
+    size INTEGER NOT NULL,
+    media_type TEXT NOT NULL,
+    PRIMARY KEY (version_id, name)
+);
+CREATE INDEX IF NOT EXISTS artefacts_by_object ON artefacts (sha256);
+CREATE TABLE IF NOT EXISTS lineage (
+    version_id TEXT NOT NULL REFERENCES versions (id),
+    position INTEGER NOT NULL,
+    input_id TEXT NOT NULL REFERENCES versions (id),
+    PRIMARY KEY (version_id, position)
+);
+CREATE INDEX IF NOT EXISTS lineage_by_input ON lineage (input_id);
+CREATE TABLE IF NOT EXISTS tags (
+    name TEXT PRIMARY KEY,
+    version_id TEXT NOT NULL REFERENCES versions (id),
+    created_ns INTEGER NOT NULL
+);
+"""
+
+_CATALOG_SQL = """
+SELECT v.stage, v.id, v.created_ns, v.status, v.reason, v.code_version, v.attempt, v.params,
+    (SELECT json_group_array(input_id) FROM
+        (SELECT input_id FROM lineage l WHERE l.version_id = v.id ORDER BY position)) AS inputs,
+    (SELECT json_group_array(name) FROM
+        (SELECT name FROM tags t WHERE t.version_id = v.id ORDER BY name)) AS tags,
+    (SELECT count(*) FROM artefacts a WHERE a.version_id = v.id) AS n_artefacts,
+    (SELECT coalesce(sum(size), 0) FROM artefacts a WHERE a.version_id = v.id) AS size_bytes
+FROM versions v {where} ORDER BY v.created_ns, v.rowid
+"""
+
+
+def _phase(name: str) -> None:
+    """Test seam: called at fixed points of a publish (a child process under test replaces it)."""
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _hash_and_fsync(path: Path) -> tuple[str, int]:
+    """sha256 hex and size of ``path``; fsyncs it on the way (it is about to be published)."""
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while block := f.read(_HASH_BLOCK):
+            h.update(block)
+            size += len(block)
+        os.fsync(f.fileno())
+    return h.hexdigest(), size
+
+
+def _hash_file(path: Path) -> tuple[str, int]:
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while block := f.read(_HASH_BLOCK):
+            h.update(block)
+            size += len(block)
+    return h.hexdigest(), size
+
+
+def _media_type(name: str) -> str:
+    return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
+
+
+def _json_bytes(obj: Any, what: str) -> bytes:
+    try:
+        return (json.dumps(keys.to_plain(obj, ""), sort_keys=True, indent=1, allow_nan=False,
+                           ensure_ascii=False) + "\n").encode()
+    except StoreError as exc:
+        raise PublishError(f"{what}: {exc}") from exc
+
+
+class _Lazy(Mapping):
+    """A read-only mapping whose values are loaded on first access and then kept."""
+
+    def __init__(self, names: Sequence[str], loader: Callable[[str], Any]):
+        self._names = list(names)
+        self._loader = loader
+        self._cache: dict[str, Any] = {}
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._names:
+            raise KeyError(name)
+        if name not in self._cache:
+            self._cache[name] = self._loader(name)
+        return self._cache[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __repr__(self) -> str:
+        return f"{{{', '.join(repr(n) for n in self._names)}}} (loaded on access)"
+
+
+@dataclass(frozen=True)
+class Artefact:
+    name: str
+    sha256: str
+    size: int
+    media_type: str
+    path: Path
+
+
+class Version:
+    """A published version, as :meth:`Store.load` returns it.
+
+    ``info``: the catalog row (dict); ``manifest``: ``manifest.json``; ``files``: artefact name →
+    path of the immutable object; ``tables`` (``*.parquet``), ``recordings`` (``*.mcap``, each a dict
+    topic → DataFrame) and ``json`` (``*.json`` other than the manifest) are keyed by the name without
+    its suffix and load on first access, re-hashing the object first when ``verify`` was asked.
+    """
+
+    def __init__(self, info: dict[str, Any], artefacts: Sequence[Artefact], verify: bool):
+        self.info = info
+        self.id: str = info["id"]
+        self.stage: str = info["stage"]
+        self.status: str = info["status"]
+        self.artefacts = {a.name: a for a in artefacts}
+        self.files = {a.name: a.path for a in artefacts}
+        self._verify = verify
+        self._mcap: dict[str, McapData] = {}
+
+        def by_suffix(suffix: str) -> dict[str, str]:
+            return {n[: -len(suffix)]: n for n in self.artefacts if n.endswith(suffix) and n != MANIFEST_NAME}
+
+        self._tables = by_suffix(".parquet")
+        self._recordings = by_suffix(".mcap")
+        self._json = by_suffix(".json")
+        self.tables = _Lazy(list(self._tables), lambda k: read_table(self._checked(self._tables[k]),
+                                                                     label=self._label(self._tables[k])))
+        self.recordings = _Lazy(list(self._recordings), lambda k: self.mcap(k).channels)
+        self.json = _Lazy(list(self._json), lambda k: self._read_json(self._json[k]))
+        self.manifest: dict[str, Any] = self._read_json(MANIFEST_NAME) if MANIFEST_NAME in self.artefacts else {}
+
+    def _label(self, name: str) -> str:
+        return f"{self.id}/{name} ({self.artefacts[name].path})"
+
+    def _checked(self, name: str) -> Path:
+        a = self.artefacts[name]
+        if not a.path.exists():
+            raise FormatError(self._label(name), "object file is missing from the store")
+        if self._verify:
+            digest, size = _hash_file(a.path)
+            if digest != a.sha256:
+                raise FormatError(self._label(name), f"object changed since it was published "
+                                  f"(sha256 {digest[:12]}…, catalog says {a.sha256[:12]}…, {size} bytes)")
+        return a.path
+
+    def _read_json(self, name: str) -> Any:
+        path = self._checked(name)
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise FormatError(self._label(name), f"not valid JSON: {exc}") from exc
+
+    def mcap(self, name: str) -> McapData:
+        """Everything in recording ``name`` (``name`` with or without ``.mcap``): channels, session, …"""
+        key = name[:-5] if name.endswith(".mcap") else name
+        if key not in self._recordings:
+            raise UnknownArtefactError(self.id, name, sorted(self.artefacts))
+        if key not in self._mcap:
+            full = self._recordings[key]
+            self._mcap[key] = read_mcap(self._checked(full), label=self._label(full))
+        return self._mcap[key]
+
+    def __repr__(self) -> str:
+        return f"Version({self.id!r}, stage={self.stage!r}, status={self.status!r}, files={sorted(self.files)})"
+
+
+class Draft:
+    """A version being written; see :meth:`Store.draft`. ``id`` is known from the start."""
+
+    def __init__(self, store: Store, stage: str, params: Mapping[str, Any], inputs: list[str],
+                 code_version: str, key: str, attempt: int, cached: bool = False):
+        self.store = store
+        self.stage = stage
+        self.params = keys.to_plain(params, "")
+        self.inputs = inputs
+        self.code_version = code_version
+        self.attempt = attempt
+        self.cache_key = keys.key_digest(key)
+        self.id = keys.make_version_id(stage, key, attempt)
+        self.status = "complete"
+        self.reason: str | None = None
+        self.manifest: dict[str, Any] = {}
+        self.cache_hit = cached  # True: this work is already complete, publishing will write nothing
+        self.published = False
+        self._names: dict[str, str] = {}  # artefact name -> media type
+        self._open_recordings: list[McapRecorder] = []
+        tmp = store.root / "tmp"
+        base = f"draft-{self.id}-{secrets.token_hex(4)}"
+        new_lock = tmp / f".new-{base}.lock"
+        self._lock_path = tmp / f"{base}.lock"
+        self.dir = tmp / base
+        self._lock_fd = os.open(new_lock, os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_EX)
+            os.rename(new_lock, self._lock_path)  # visible to gc only once locked
+            self.dir.mkdir()
+        except BaseException:
+            os.close(self._lock_fd)
+            raise
+        self._closed = False
+
+    # -- writing -----------------------------------------------------------------------------
+    def _claim(self, name: str, suffix: str | None = None, media_type: str | None = None) -> Path:
+        if self._closed:
+            raise PublishError(f"draft {self.id} is already published or discarded")
+        if suffix and not name.endswith(suffix):
+            name = name + suffix
+        keys.check_artefact_name(name)
+        if name == MANIFEST_NAME:
+            raise InvalidNameError("artefact name", name, "is reserved (written by publish from d.manifest)")
+        if name in self._names:
+            raise PublishError(f"draft {self.id} already has an artefact {name!r}")
+        self._names[name] = media_type or _media_type(name)
+        return self.dir / name
+
+    def new_path(self, name: str, media_type: str | None = None) -> Path:
+        """A path in the draft for a file the caller writes itself (e.g. ``fig.savefig(d.new_path(...))``)."""
+        return self._claim(name, None, media_type)
+
+    def write_table(self, name: str, df: pd.DataFrame, *, units: Mapping[str, str] | None = None,
+                    meta: Mapping[str, Any] | None = None) -> Path:
+        """``name.parquet`` from ``df`` (see :func:`workbench.datasets.parquet_io.write_table`)."""
+        path = self._claim(name, ".parquet")
+        with self._releasing_on_error(path):
+            return write_table(path, df, units=units, run_id=self.id, stage=self.stage,
+                               code_version=self.code_version, meta=meta)
+
+    @contextlib.contextmanager
+    def _releasing_on_error(self, path: Path) -> Iterator[None]:
+        """A write that fails leaves no artefact behind, so the name can be used again."""
+        try:
+            yield
+        except BaseException:
+            self._names.pop(path.name, None)
+            path.unlink(missing_ok=True)
+            raise
+
+    @contextlib.contextmanager
+    def recording(self, name: str, *, session: Mapping[str, Any] | None = None,
+                  manifest: Mapping[str, Any] | None = None, **options: Any) -> Iterator[McapRecorder]:
+        """``name.mcap``, written through a :class:`McapRecorder` (finished even on an exception).
+
+        The attachment ``manifest.json`` holds the version id, stage, params, inputs and code
+        version, updated with ``manifest``.
+        """
+        path = self._claim(name, ".mcap")
+        head = {"id": self.id, "stage": self.stage, "params": self.params, "inputs": self.inputs,
+                "code_version": self.code_version, "attempt": self.attempt}
+        head.update(dict(manifest or {}))
+        session = {"version_id": self.id, "stage": self.stage, **dict(session or {})}
+        rec = McapRecorder(path, session=session, manifest=head, **options)
+        self._open_recordings.append(rec)
+        try:
+            yield rec
+        finally:
+            rec.close()
+            self._open_recordings.remove(rec)
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        """``name.json``: sorted keys, NaN/inf refused, numpy and dataclasses accepted."""
+        path = self._claim(name, ".json")
+        with self._releasing_on_error(path):
+            path.write_bytes(_json_bytes(obj, f"{self.id}/{path.name}"))
+        return path
+
+    def write_bytes(self, name: str, data: bytes, media_type: str | None = None) -> Path:
+        path = self._claim(name, None, media_type)
+        with self._releasing_on_error(path):
+            path.write_bytes(bytes(data))
+        return path
+
+    def add_file(self, name: str, source: Path | str, media_type: str | None = None) -> Path:
+        """Copy ``source`` into the draft as artefact ``name``."""
+        source = Path(source)
+        if not source.is_file():
+            raise PublishError(f"draft {self.id}: {source} is not a file")
+        path = self._claim(name, None, media_type)
+        with self._releasing_on_error(path):
+            shutil.copyfile(source, path)
+        return path
+
+    # -- ending ------------------------------------------------------------------------------
+    def publish(self) -> str:
+        """Make the version visible (or find it already is: ``cache_hit``); returns the id.
+
+        The draft is closed afterwards whatever happens: a publish that fails discards it.
+        """
+        if self._closed:
+            raise PublishError(f"draft {self.id} is already published or discarded")
+        if self.status not in STATUSES:
+            raise PublishError(f"draft {self.id}: status must be one of {STATUSES}, got {self.status!r}")
+        if self._open_recordings:
+            raise PublishError(f"draft {self.id}: recording still open")
+        try:
+            new_id = self.store._publish(self)
+        finally:
+            self._close()
+        self.published = True
+        return new_id
+
+    def discard(self) -> None:
+        """Throw the draft away (nothing becomes visible)."""
+        if not self._closed:
+            self._close()
+
+    def _close(self) -> None:
+        self._closed = True
+        shutil.rmtree(self.dir, ignore_errors=True)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self._lock_path)
+        os.close(self._lock_fd)
+
+    def __enter__(self) -> Draft:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: Any) -> None:
+        if self._closed:  # published or discarded inside the block (or a publish failed)
+            return
+        if exc_type is None:
+            self.publish()
+        else:
+            log.info("discarding draft %s after %s", self.id, exc_type.__name__)
+            self.discard()
+
+    def __repr__(self) -> str:
+        return f"Draft({self.id!r}, stage={self.stage!r}, files={sorted(self._names)})"
+
+
+@dataclass
+class VerifyReport:
+    """What :meth:`Store.verify` checked and every problem found (``ok`` when there is none)."""
+
+    n_versions: int = 0
+    n_artefacts: int = 0
+    n_bytes: int = 0
+    problems: list[dict[str, str]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ok": self.ok, "n_versions": self.n_versions, "n_artefacts": self.n_artefacts,
+                "n_bytes": self.n_bytes, "problems": list(self.problems)}
+
+
+@dataclass
+class GcReport:
+    """What :meth:`Store.gc` removed (or would remove, with ``dry_run``)."""
+
+    dry_run: bool
+    objects: list[str] = field(default_factory=list)
+    temp: list[str] = field(default_factory=list)
+    n_bytes: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"dry_run": self.dry_run, "objects": list(self.objects), "temp": list(self.temp),
+                "n_bytes": self.n_bytes}
+
+
+class Store:
+    """The artefact store at ``root`` (created with its catalog if missing).
+
+    >>> store = Store(tmp_path)                                          # doctest: +SKIP
+    >>> with store.draft("acquire", {"stiffness_n_per_m": 1e5}, [], "0.1.0") as d:
+    ...     d.write_table("samples", df, units={"force_n": "N"})
+    >>> store.load(d.id).tables["samples"]
+
+    Raises :class:`SchemaVersionError` for a catalog written by a newer schema.
+    """
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+        self.objects_dir = self.root / "objects"
+        self.tmp_dir = self.root / "tmp"
+        try:
+            for d in (self.root, self.objects_dir, self.tmp_dir):
+                d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(f"cannot create the store at {self.root}: {exc.strerror or exc}") from exc
+        self.catalog_path = self.root / CATALOG_NAME
+        self._db = sqlite3.connect(self.catalog_path, isolation_level=None, timeout=30.0)
+        self._db.row_factory = sqlite3.Row
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._init_schema()
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            if isinstance(exc, sqlite3.OperationalError) and "locked" in str(exc):
+                raise StoreError(f"catalog {self.catalog_path} is locked by another process") from exc
+            raise StoreError(f"catalog {self.catalog_path} cannot be opened: {exc}") from exc
+        except BaseException:
+            self._db.close()
+            raise
+
+    def _init_schema(self) -> None:
+        has_meta = self._db.execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta'").fetchone()
+        if has_meta:
+            self._check_schema_version()
+            return
+        with self._transaction():
+            for statement in _SCHEMA_SQL.split(";"):
+                if statement.strip():
+                    self._db.execute(statement)
+            self._db.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)",
+                             (str(SCHEMA_VERSION),))
+        self._check_schema_version()
+
+    def _check_schema_version(self) -> None:
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        found = None if row is None else row["value"]
+        try:
+            number = int(found)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise SchemaVersionError(self.catalog_path, found, SCHEMA_VERSION) from None
+        if number > SCHEMA_VERSION:
+            raise SchemaVersionError(self.catalog_path, number, SCHEMA_VERSION)
+        if number < 1:
+            raise SchemaVersionError(self.catalog_path, number, SCHEMA_VERSION)
+
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield self._db
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Store({str(self.root)!r})"
+
+    # -- keys and cache ----------------------------------------------------------------------
+    def _key(self, stage: str, params: Mapping[str, Any], inputs: Sequence[str],
+             code_version: str) -> tuple[str, list[str]]:
+        if isinstance(inputs, str):
+            raise TypeError("inputs must be a sequence of version references, not a str")
+        resolved = [self.resolve(ref) for ref in inputs]
+        return keys.cache_key(stage, params, resolved, code_version), resolved
+
+    def _attempts(self, digest: str) -> list[sqlite3.Row]:
+        return self._db.execute(
+            "SELECT id, attempt, status FROM versions WHERE cache_key = ? ORDER BY attempt", (digest,)
+        ).fetchall()
+
+    def version_id(self, stage: str, params: Mapping[str, Any], inputs: Sequence[str] = (),
+                   code_version: str = "0") -> str:
+        """The id this work has (if complete) or would get if published now; writes nothing.
+
+        ``inputs`` are references (ids, prefixes, tags, ``latest:<stage>``), resolved to full ids
+        before they enter the key, in the order given.
+        """
+        key, _ = self._key(stage, params, inputs, code_version)
+        return keys.make_version_id(stage, key, self._next_attempt(keys.key_digest(key)))
+
+    def _next_attempt(self, digest: str) -> int:
+        rows = self._attempts(digest)
+        for row in rows:
+            if row["status"] == "complete":
+                return int(row["attempt"])
+        if not rows:
+            return 0
+        return int(rows[-1]["attempt"]) + 1
+
+    def find_cached(self, stage: str, params: Mapping[str, Any], inputs: Sequence[str] = (),
+                    code_version: str = "0") -> str | None:
+        """The id of a ``complete`` version of exactly this work, or None."""
+        key, _ = self._key(stage, params, inputs, code_version)
+        row = self._db.execute(
+            "SELECT id FROM versions WHERE cache_key = ? AND status = 'complete' ORDER BY attempt LIMIT 1",
+            (keys.key_digest(key),)).fetchone()
+        return None if row is None else row["id"]
+
+    def draft(self, stage: str, params: Mapping[str, Any], inputs: Sequence[str] = (),
+              code_version: str = "0") -> Draft:
+        """A staging area for one version; publishing happens when its ``with`` block ends normally.
+
+        An exception inside the block discards the draft. If the same work is already complete the
+        draft's id is that version's and publishing is a cache hit (``d.cache_hit``): nothing is
+        written. Set ``d.status = "aborted"`` / ``"incomplete"`` and ``d.reason`` to keep the data
+        of a run that did not finish; a later draft of the same work then gets a new id.
+        """
+        key, resolved = self._key(stage, params, inputs, code_version)
+        digest = keys.key_digest(key)
+        attempt = self._next_attempt(digest)
+        cached = any(r["status"] == "complete" for r in self._attempts(digest))
+        return Draft(self, stage, params, resolved, code_version, key, attempt, cached)
+
+    def _publish(self, d: Draft) -> str:
+        created_ns = time.time_ns()
+        entries: list[tuple[str, str, int, str]] = []
+        for name, media_type in sorted(d._names.items()):
+            path = d.dir / name
+            if not path.is_file():
+                raise PublishError(f"draft {d.id}: artefact {name!r} was claimed but never written")
+            digest, size = _hash_and_fsync(path)
+            entries.append((name, digest, size, media_type))
+        manifest = {
+            "id": d.id, "stage": d.stage, "params": d.params, "inputs": d.inputs,
+            "code_version": d.code_version, "cache_key_sha256": d.cache_key, "attempt": d.attempt, "status": d.status, "reason": d.reason,
+            "created_ns": created_ns,
+            "artefacts": [{"name": n, "sha256": h, "size": s, "media_type": m} for n, h, s, m in entries],
+        }
+        overlap = sorted(set(d.manifest) & set(manifest))
+        if overlap:
+            raise PublishError(f"draft {d.id}: manifest keys {overlap} are reserved")
+        manifest.update(keys.to_plain(d.manifest, "", nonfinite="null"))
+        (d.dir / MANIFEST_NAME).write_bytes(_json_bytes(manifest, f"{d.id}/{MANIFEST_NAME}"))
+        digest, size = _hash_and_fsync(d.dir / MANIFEST_NAME)
+        entries.append((MANIFEST_NAME, digest, size, "application/json"))
+        _fsync_dir(d.dir)
+        _phase("files-synced")
+        with self._transaction() as db:
+            existing = db.execute(
+                "SELECT id, status FROM versions WHERE id = ? OR (cache_key = ? AND status = 'complete') "
+                "ORDER BY status = 'complete' DESC", (d.id, d.cache_key)).fetchone()
+            if existing is not None:
+                if existing["status"] == "complete":
+                    d.cache_hit = True
+                    log.info("%s is already complete: cache hit, nothing written", existing["id"])
+                    d.id = existing["id"]
+                    return d.id
+                raise PublishError(f"version {d.id} was published by another process meanwhile "
+                                   f"(status {existing['status']}); run again for a new attempt")
+            touched: set[Path] = set()
+            for name, digest, _size, _media in entries:
+                dest = self._object_path(digest)
+                if dest.exists():
+                    continue
+                if not dest.parent.exists():
+                    dest.parent.mkdir()
+                    touched.add(self.objects_dir)
+                src = d.dir / name
+                os.chmod(src, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
+                os.rename(src, dest)
+                touched.add(dest.parent)
+            for folder in sorted(touched):
+                _fsync_dir(folder)
+            _phase("objects-in-place")
+            db.execute(
+                "INSERT INTO versions (id, stage, cache_key, attempt, params, code_version, status, reason, "
+                "created_ns) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (d.id, d.stage, d.cache_key, d.attempt, keys.canonical_json(d.params), d.code_version,
+                 d.status, d.reason, created_ns))
+            db.executemany(
+                "INSERT INTO artefacts (version_id, name, sha256, size, media_type) VALUES (?, ?, ?, ?, ?)",
+                [(d.id, n, h, s, m) for n, h, s, m in entries])
+            db.executemany("INSERT INTO lineage (version_id, position, input_id) VALUES (?, ?, ?)",
+                           [(d.id, i, ref) for i, ref in enumerate(d.inputs)])
+            _phase("rows-inserted")
+        _phase("committed")
+        log.info("published %s (%s, %d artefacts)", d.id, d.status, len(entries))
+        return d.id
+
+    def _object_path(self, digest: str) -> Path:
+        return self.objects_dir / digest[:2] / digest[2:]
+
+    # -- references --------------------------------------------------------------------------
+    def resolve(self, ref: str) -> str:
+        """Full id for a full id, a unique id prefix, a tag, or ``latest:<stage>``.
+
+        Raises :class:`UnknownIdError` / :class:`AmbiguousIdError` (one line listing candidates) and
+        :class:`InvalidNameError` for a reference with a path separator, '..' or a control character.
+        """
+        keys.check_ref(ref)
+        db = self._db
+        if ref.startswith("latest:"):
+            stage = keys.check_stage(ref[len("latest:"):])
+            found = self._latest(stage)
+            if found is None:
+                stages = [r[0] for r in db.execute(
+                    "SELECT DISTINCT stage FROM versions WHERE status = 'complete' ORDER BY stage")]
+                raise UnknownIdError(ref, [f"latest:{s}" for s in stages])
+            return found
+        row = db.execute("SELECT id FROM versions WHERE id = ?", (ref,)).fetchone()
+        if row is not None:
+            return row["id"]
+        row = db.execute("SELECT version_id FROM tags WHERE name = ?", (ref,)).fetchone()
+        if row is not None:
+            return row["version_id"]
+        matches = [r[0] for r in db.execute(
+            "SELECT id FROM versions WHERE substr(id, 1, ?) = ? ORDER BY id", (len(ref), ref))]
+        if len(matches) == 1:
+            return matches[0]
+        if matches:
+            raise AmbiguousIdError(ref, matches)
+        raise UnknownIdError(ref, self._candidates(ref))
+
+    def _candidates(self, ref: str) -> list[str]:
+        ids = [r[0] for r in self._db.execute("SELECT id FROM versions ORDER BY created_ns DESC, rowid DESC")]
+        tags = [r[0] for r in self._db.execute("SELECT name FROM tags ORDER BY name")]
+        close = difflib.get_close_matches(ref, ids + tags, n=8, cutoff=0.5)
+        return close or (tags + ids)[:8]
+
+    def _latest(self, stage: str) -> str | None:
+        row = self._db.execute(
+            "SELECT id FROM versions WHERE stage = ? AND status = 'complete' "
+            "ORDER BY created_ns DESC, rowid DESC LIMIT 1", (stage,)).fetchone()
+        return None if row is None else row["id"]
+
+    # -- tags --------------------------------------------------------------------------------
+    def tag(self, ref: str, name: str, *, move: bool = False) -> str:
+        """Point tag ``name`` at ``ref``; an existing tag elsewhere is moved only with ``move=True``."""
+        keys.check_tag(name)
+        vid = self.resolve(ref)
+        with self._transaction() as db:
+            row = db.execute("SELECT version_id FROM tags WHERE name = ?", (name,)).fetchone()
+            if row is not None and row["version_id"] != vid and not move:
+                raise PublishError(f"tag {name!r} already points to {row['version_id']}; "
+                                   "move it explicitly (move=True, CLI --move)")
+            db.execute("INSERT INTO tags (name, version_id, created_ns) VALUES (?, ?, ?) "
+                       "ON CONFLICT (name) DO UPDATE SET version_id = excluded.version_id, "
+                       "created_ns = excluded.created_ns", (name, vid, time.time_ns()))
+        return vid
+
+    def untag(self, name: str) -> None:
+        keys.check_tag(name)
+        with self._transaction() as db:
+            if db.execute("DELETE FROM tags WHERE name = ?", (name,)).rowcount == 0:
+                raise UnknownIdError(name, [r[0] for r in db.execute("SELECT name FROM tags ORDER BY name")])
+
+    def tags(self) -> dict[str, str]:
+        """Tag name → version id, plus ``latest:<stage>`` → newest complete version of each stage."""
+        out = {r["name"]: r["version_id"] for r in self._db.execute("SELECT name, version_id FROM tags ORDER BY name")}
+        for (stage,) in self._db.execute("SELECT DISTINCT stage FROM versions ORDER BY stage").fetchall():
+            latest = self._latest(stage)
+            if latest is not None:
+                out[f"latest:{stage}"] = latest
+        return out
+
+    # -- reading -----------------------------------------------------------------------------
+    def catalog(self, stage: str | None = None) -> pd.DataFrame:
+        """One row per version, oldest first: stage, id, created (UTC), status, reason, code_version,
+        attempt, params (dict), inputs (list of ids), tags (list), latest (bool), n_artefacts, size_bytes."""
+        where, args = ("", ())
+        if stage is not None:
+            keys.check_stage(stage)
+            where, args = ("WHERE v.stage = ?", (stage,))
+        rows = self._db.execute(_CATALOG_SQL.format(where=where), args).fetchall()
+        columns = ["stage", "id", "created_ns", "status", "reason", "code_version", "attempt", "params",
+                   "inputs", "tags", "n_artefacts", "size_bytes"]
+        df = pd.DataFrame([tuple(r) for r in rows], columns=columns)
+        loads = json.loads
+        df["params"] = [loads(p) for p in df["params"]]
+        df["inputs"] = [loads(p) for p in df["inputs"]]
+        df["tags"] = [loads(p) for p in df["tags"]]
+        df["created_ns"] = df["created_ns"].astype("int64")
+        df.insert(2, "created", pd.to_datetime(df["created_ns"], unit="ns", utc=True))
+        complete = df[df["status"] == "complete"]
+        df["latest"] = df["id"].isin(set(complete.groupby("stage")["id"].last()))  # rows are oldest first
+        return df
+
+    def _row(self, vid: str) -> dict[str, Any]:
+        row = self._db.execute(_CATALOG_SQL.format(where="WHERE v.id = ?"), (vid,)).fetchone()
+        info = dict(row)
+        for k in ("params", "inputs", "tags"):
+            info[k] = json.loads(info[k])
+        info["created"] = pd.Timestamp(info["created_ns"], unit="ns", tz="UTC").isoformat()
+        info["latest"] = self._latest(info["stage"]) == vid
+        return info
+
+    def _artefacts(self, vid: str) -> list[Artefact]:
+        return [Artefact(r["name"], r["sha256"], r["size"], r["media_type"], self._object_path(r["sha256"]))
+                for r in self._db.execute(
+                    "SELECT name, sha256, size, media_type FROM artefacts WHERE version_id = ? ORDER BY name",
+                    (vid,))]
+
+    def load(self, ref: str, *, verify: bool = True) -> Version:
+        """The version ``ref`` (see :meth:`resolve`) with lazily loaded tables, recordings and JSON."""
+        vid = self.resolve(ref)
+        return Version(self._row(vid), self._artefacts(vid), verify)
+
+    def artefact_path(self, ref: str, name: str) -> Path:
+        """Path of the immutable object holding artefact ``name`` of ``ref`` (do not write to it)."""
+        vid = self.resolve(ref)
+        for a in self._artefacts(vid):
+            if a.name == name:
+                return a.path
+        raise UnknownArtefactError(vid, name, [a.name for a in self._artefacts(vid)])
+
+    def show(self, ref: str) -> dict[str, Any]:
+        """Catalog row, artefacts (name, sha256, size, media type, path) and the manifest, as a dict."""
+        vid = self.resolve(ref)
+        info = self._row(vid)
+        info["artefacts"] = [{"name": a.name, "sha256": a.sha256, "size": a.size, "media_type": a.media_type,
+                              "path": str(a.path)} for a in self._artefacts(vid)]
+        info["used_by"] = [r[0] for r in self._db.execute(
+            "SELECT DISTINCT version_id FROM lineage WHERE input_id = ? ORDER BY version_id", (vid,))]
+        return info
+
+    def lineage(self, ref: str) -> pd.DataFrame:
+        """``ref`` (depth 0) and all its ancestors (depth = shortest path), each with its inputs."""
+        vid = self.resolve(ref)
+        depth = {vid: 0}
+        inputs: dict[str, list[str]] = {}
+        frontier = [vid]
+        while frontier:
+            nxt = []
+            for node in frontier:
+                ins = [r[0] for r in self._db.execute(
+                    "SELECT input_id FROM lineage WHERE version_id = ? ORDER BY position", (node,))]
+                inputs[node] = ins
+                for parent in ins:
+                    if parent not in depth:
+                        depth[parent] = depth[node] + 1
+                        nxt.append(parent)
+            frontier = nxt
+        rows = []
+        for node, d in depth.items():
+            r = self._db.execute("SELECT stage, status, created_ns FROM versions WHERE id = ?", (node,)).fetchone()
+            rows.append({"id": node, "stage": r["stage"], "status": r["status"],
+                         "created": pd.Timestamp(r["created_ns"], unit="ns", tz="UTC"), "depth": d,
+                         "inputs": inputs.get(node, [])})
+        return pd.DataFrame(rows, columns=["id", "stage", "status", "created", "depth", "inputs"])
+
+    # -- maintenance -------------------------------------------------------------------------
+    def verify(self, ref: str | None = None) -> VerifyReport:
+        """Re-hash the objects of ``ref`` (or of every version) and check the catalog.
+
+        Problems (missing object, changed size or bytes, catalog damage) are listed in the report;
+        nothing is raised for them and nothing is repaired.
+        """
+        report = VerifyReport()
+        if ref is None:
+            result = [r[0] for r in self._db.execute("PRAGMA integrity_check")]
+            if result != ["ok"]:
+                report.problems.append({"version": "", "artefact": "", "object": str(self.catalog_path),
+                                        "problem": "sqlite integrity_check: " + "; ".join(result)})
+            for r in self._db.execute("PRAGMA foreign_key_check"):
+                report.problems.append({"version": "", "artefact": "", "object": str(self.catalog_path),
+                                        "problem": f"dangling reference in table {r[0]} (row {r[1]})"})
+            vids = [r[0] for r in self._db.execute("SELECT id FROM versions ORDER BY created_ns, rowid")]
+        else:
+            vids = [self.resolve(ref)]
+        for vid in vids:
+            report.n_versions += 1
+            for a in self._artefacts(vid):
+                report.n_artefacts += 1
+                where = {"version": vid, "artefact": a.name, "object": str(a.path)}
+                if not a.path.is_file():
+                    report.problems.append({**where, "problem": "object file is missing"})
+                    continue
+                digest, size = _hash_file(a.path)
+                report.n_bytes += size
+                if size != a.size:
+                    report.problems.append({**where, "problem": f"size is {size} bytes, catalog says {a.size}"})
+                elif digest != a.sha256:
+                    report.problems.append({**where, "problem": f"content changed: sha256 {digest[:16]}…, "
+                                            f"catalog says {a.sha256[:16]}…"})
+        return report
+
+    def gc(self, *, dry_run: bool = False) -> GcReport:
+        """Remove objects no version references and drafts whose process is gone; report them.
+
+        Runs inside a write transaction, so no publish can place objects meanwhile; a draft whose
+        owner still holds its lock is left alone.
+        """
+        report = GcReport(dry_run=dry_run)
+        with self._transaction() as db:
+            referenced = {r[0] for r in db.execute("SELECT DISTINCT sha256 FROM artefacts")}
+            for sub in sorted(self.objects_dir.iterdir()):
+                if not sub.is_dir():
+                    report.temp.append(str(sub))
+                    if not dry_run:
+                        sub.unlink()
+                    continue
+                for obj in sorted(sub.iterdir()):
+                    digest = sub.name + obj.name
+                    if digest in referenced:
+                        continue
+                    report.objects.append(digest)
+                    report.n_bytes += obj.stat().st_size
+                    if not dry_run:
+                        obj.unlink()
+                if not dry_run and not any(sub.iterdir()):
+                    sub.rmdir()
+            self._gc_temp(report, dry_run)
+        if not dry_run and (report.objects or report.temp):
+            _fsync_dir(self.objects_dir)
+        log.info("gc%s: %d objects (%d bytes), %d temp entries", " (dry run)" if dry_run else "",
+                 len(report.objects), report.n_bytes, len(report.temp))
+        return report
+
+    def _gc_temp(self, report: GcReport, dry_run: bool) -> None:
+        now = time.time()
+        for entry in sorted(self.tmp_dir.iterdir()):
+            name = entry.name
+            if name.startswith(".new-"):
+                if now - entry.stat().st_mtime < _STALE_NEW_LOCK_S:
+                    continue
+                stale = True
+            elif name.endswith(".lock"):
+                stale = self._lock_is_stale(entry)
+                if stale:
+                    folder = entry.with_suffix("")
+                    if folder.exists():
+                        report.n_bytes += sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+                        report.temp.append(str(folder))
+                        if not dry_run:
+                            shutil.rmtree(folder, ignore_errors=True)
+            else:
+                lock = entry.with_name(name + ".lock")
+                if lock.exists():
+                    continue  # handled with its lock file
+                stale = True
+                if entry.is_dir():
+                    report.n_bytes += sum(p.stat().st_size for p in entry.rglob("*") if p.is_file())
+            if not stale:
+                continue
+            report.temp.append(str(entry))
+            if dry_run:
+                continue
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+    @staticmethod
+    def _lock_is_stale(lock_path: Path) -> bool:
+        try:
+            fd = os.open(lock_path, os.O_RDWR)
+        except FileNotFoundError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        finally:
+            os.close(fd)  # closing releases a lock we may have taken
+        return True

@@ -1,0 +1,374 @@
+"""The stage commands of the CLI: acquire, identify, design, validate, run, report, energy, rig.
+
+Each command parses its options, calls one stage function, prints ids (or ``--json``) on stdout
+and exits non-zero with one line on stderr when something the user can fix went wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import typer
+from workbench.pipelines.cli import app, state, stderr, stdout
+from workbench.pipelines.progress import progress_bar
+
+rig_app = typer.Typer(help="Serve or inspect rigs.", no_args_is_help=True, rich_markup_mode="markdown")
+app.add_typer(rig_app, name="rig")
+
+
+def _print_results(results, as_json: bool) -> None:
+    if as_json:
+        stdout.print_json(json.dumps([dataclasses.asdict(r) for r in results]))
+        return
+    for r in results:
+        tag = "cached" if r.cached else r.status
+        extra = f"  ({r.reason})" if r.reason else ""
+        label = f"  {r.label}" if r.label else ""
+        typer.echo(f"{r.id}\t{r.stage}\t{tag}{label}{extra}")
+
+
+def _exit_for(results) -> None:
+    bad = [r for r in results if r.status != "complete"]
+    if bad:
+        for r in bad:
+            stderr.print(f"[bold red]error:[/] {r.stage} {r.id} {r.status}: {r.reason}", highlight=False, soft_wrap=True)
+        raise typer.Exit(2)
+
+
+@app.command()
+def acquire(
+    ctx: typer.Context,
+    campaign: Path = typer.Option(None, "--campaign", help="Campaign TOML (its acquire table is the plan)."),
+    rig: str = typer.Option(None, "--rig", help="sim | tcp://HOST:PORT | replay:FILE.mcap (default sim)"),
+    stiffness_n_per_m: list[float] = typer.Option(
+        None, "--stiffness-n-per-m", "-k", help="Environment stiffness, N/m (repeatable) (default 30e3 50e3 75e3)."),
+    preload_n: float = typer.Option(None, "--preload-n", help="Contact force at the start, N (default 5000)."),
+    n_bits: int = typer.Option(None, "--prbs-bits", help="PRBS register length (default 8)."),
+    amplitude: float = typer.Option(None, "--prbs-amplitude", help="PRBS bit magnitude, duty (default 0.5)."),
+    bit_period_s: float = typer.Option(None, "--prbs-bit-period-s", help="PRBS bit period, s (default 0.3)."),
+    n_periods: int = typer.Option(None, "--prbs-periods", help="PRBS periods (default 3)."),
+    offset: float = typer.Option(None, "--prbs-offset", help="Operating-point duty (default 0.45)."),
+    seed: int = typer.Option(None, "--seed", help="Noise seed (default 0)."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="Switch the load-cell noise off (simulation)."),
+    rig_params: Path = typer.Option(None, "--rig-params", help="TOML of RigParams overrides (simulation)."),
+    force: bool = typer.Option(False, "--force", help="Recompute even when the store has this experiment."),
+    as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
+) -> None:
+    """Run PRBS identification experiments, one store version per stiffness.
+
+    The defaults reproduce the seed paper's experiments: 30, 50 and 75 kN/m, an 8-bit PRBS of
+    +/-0.5 duty about 0.45 with a 0.3 s bit period and 3 periods, at a 5 kN preload.
+    """
+    from workbench.pipelines.campaign import load_campaign
+    from workbench.pipelines.config import check_fields
+    from workbench.pipelines.stage_acquire import acquire as run_acquire
+
+    plan = load_campaign(campaign).acquire
+    prbs_changes = {k: v for k, v in dict(n_bits=n_bits, amplitude=amplitude, bit_period_s=bit_period_s,
+                                          n_periods=n_periods, offset=offset).items() if v is not None}
+    changes = {k: v for k, v in dict(rig=rig, preload_n=preload_n, seed=seed).items() if v is not None}
+    if stiffness_n_per_m:
+        changes["stiffnesses_n_per_m"] = tuple(stiffness_n_per_m)
+    if no_noise:
+        changes["noise"] = False
+    if rig_params is not None:
+        changes["rig_params"] = str(rig_params)
+    if prbs_changes:
+        changes["prbs"] = dataclasses.replace(plan.prbs, **prbs_changes)
+    plan = dataclasses.replace(plan, **changes)
+    check_fields(plan)
+    check_fields(plan.prbs, "prbs")
+    st = state(ctx)
+    results = run_acquire(st.store(), plan, force=force,
+                          progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
+    _print_results(results, as_json)
+    _exit_for(results)
+
+
+@app.command()
+def identify(
+    ctx: typer.Context,
+    acquisitions: list[str] = typer.Argument(None, help="Acquisition version ids (prefixes, tags) to identify."),
+    structure: str = typer.Option("P2", "--structure", help="Model structure: P1, P2, P2D, P2Z, P2U."),
+    confidence: float = typer.Option(0.95, "--confidence", help="Confidence of the family envelope."),
+    import_file: Path = typer.Option(None, "--import", help="Identify an external record (CSV, .dat, .mat)."),
+    ts_s: float = typer.Option(None, "--ts-s", help="Sample period of the imported record, s."),
+    input_col: str = typer.Option(None, "--input-col", help="Input column (name or 0-based index)."),
+    output_col: str = typer.Option(None, "--output-col", help="Output column (name or 0-based index)."),
+    force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result (and the models) as JSON."),
+) -> None:
+    """Fit a process model with uncertainty to each experiment and build the plant family.
+
+    Writes models.parquet, frf.parquet, family.json and the figures (measured against simulated
+    force, and the frequency responses of all experiments with their models).
+    """
+    from workbench.pipelines.campaign import IdentifyOptions
+    from workbench.pipelines.config import check_fields
+    from workbench.pipelines.errors import PipelineError
+    from workbench.pipelines.stage_identify import identify as run_identify
+    from workbench.pipelines.stage_identify import identify_import
+
+    options = IdentifyOptions(structure=structure, confidence=confidence)
+    check_fields(options, "identify")
+    st = state(ctx)
+    store = st.store()
+    if import_file is not None:
+        if acquisitions:
+            raise PipelineError("give either acquisition ids or --import FILE, not both")
+        if ts_s is None or input_col is None or output_col is None:
+            raise PipelineError("--import needs --ts-s, --input-col and --output-col")
+        result = identify_import(store, import_file, ts_s=ts_s, input_col=input_col, output_col=output_col,
+                                 options=options, force=force)
+    else:
+        if not acquisitions:
+            raise PipelineError("give at least one acquisition id (see `workbench ls --stage acquire`)")
+        result = run_identify(store, acquisitions, options, force=force)
+    _print_results([result], as_json)
+    _exit_for([result])
+
+
+class _DesignGroup(typer.core.TyperGroup):
+    """``workbench design FAMILY`` runs a design; ``workbench design check ...`` verifies one."""
+
+    def parse_args(self, ctx, args):
+        if args and args[0] not in self.commands and args[0] not in ("--help", "-h"):
+            args = ["new", *args]
+        return super().parse_args(ctx, args)
+
+
+design_app = typer.Typer(cls=_DesignGroup, no_args_is_help=True, rich_markup_mode="markdown",
+                         help="QFT design from a plant family (`design FAMILY`), or `design check`.")
+app.add_typer(design_app, name="design")
+
+
+@design_app.command("new")
+def design_new(
+    ctx: typer.Context,
+    family: str = typer.Argument(..., help="An identify version id (prefix, tag) or 'paper'."),
+    spec: str = typer.Option("paper", "--spec", help="'paper' or a spec TOML file."),
+    structure: str = typer.Option("paper", "--structure", help="Controller structure for loop shaping."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the loop-shaping search."),
+    force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Design G and F for FAMILY: templates, bounds, loop shaping, prefilter, check, discretisation."""
+    from workbench.pipelines.campaign import DesignOptions
+    from workbench.pipelines.stage_design import design as run_design
+
+    result = run_design(state(ctx).store(), family, DesignOptions(spec=spec, structure=structure, seed=seed),
+                        force=force)
+    _print_results([result], as_json)
+    _exit_for([result])
+
+
+@design_app.command("check")
+def design_check(
+    ctx: typer.Context,
+    family: str = typer.Option("paper", "--family", help="'paper' or an identify version id."),
+    controller: str = typer.Option("paper", "--controller", help="'paper' or a design version id."),
+    spec: str = typer.Option("paper", "--spec", help="'paper' or a spec TOML file."),
+    n_omega: int = typer.Option(600, "--n-omega", help="Frequency points of the dense grid (>= 500)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the full check report as JSON."),
+) -> None:
+    """Verify a controller over a family on a dense grid: every spec, stability, step envelope.
+
+    Exit code 0 when every spec holds, 3 when the check ran and found violations.
+    """
+    from workbench.pipelines.stage_design import check_command
+
+    report = check_command(state(ctx).store(), family=family, controller=controller, spec=spec,
+                           n_omega=n_omega)
+    if as_json:
+        typer.echo(report.to_json())
+    else:
+        _render_check(report)
+    if not report.passed:
+        raise typer.Exit(3)
+
+
+def _render_check(report) -> None:
+    from rich.table import Table
+
+    table = Table(title="check: worst case of each spec over the family")
+    for col in ("spec", "passed", "worst", "limit", "at omega [rad/s]", "plant"):
+        table.add_column(col)
+    for row in report.rows():
+        table.add_row(*(str(row.get(k, "")) for k in ("spec", "passed", "worst", "limit", "omega_rad_s", "plant")))
+    stdout.print(table)
+    stdout.print(f"passed: {report.passed}")
+
+
+@app.command()
+def validate(
+    ctx: typer.Context,
+    design_id: str = typer.Argument(..., help="A design version id (prefix, tag)."),
+    scenarios: str = typer.Option("paper", "--scenarios", help="'paper', 'short' or a scenarios TOML file."),
+    baselines: str = typer.Option("paper,pid75,pid30", "--baselines",
+                                  help="Comma-separated: paper (the published G, F), pid75, pid30; '' for none."),
+    force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Run the design's controller in closed loop on set-point ladders across stiffnesses, against PID.
+
+    Writes validation.mcap (every run, every channel), metrics.parquet (one row per step) and the
+    figures. Exits 2 when a run was stopped by the safety supervisor (the data is kept).
+    """
+    from workbench.pipelines.campaign import ValidateOptions
+    from workbench.pipelines.stage_validate import validate as run_validate
+
+    names = tuple(b.strip() for b in baselines.split(",") if b.strip())
+    st = state(ctx)
+    result = run_validate(st.store(), design_id, ValidateOptions(scenarios=scenarios, baselines=names),
+                          force=force, progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
+    _print_results([result], as_json)
+    _exit_for([result])
+
+
+@app.command()
+def run(
+    ctx: typer.Context,
+    campaign: str = typer.Argument(None, help="Campaign TOML, or a built-in name: paper (default), short."),
+    force: list[str] = typer.Option(None, "--force", help="Recompute this stage on purpose (repeatable)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Run the whole campaign: acquire, identify, design, validate, report.
+
+    Every stage whose inputs, parameters and code are unchanged is a cache hit.
+    """
+    import time
+
+    from rich.table import Table
+    from workbench.pipelines.campaign import load_campaign
+    from workbench.pipelines.stage_run import run_campaign
+
+    t0 = time.perf_counter()
+    st = state(ctx)
+    summary = run_campaign(st.store(), load_campaign(campaign), force=tuple(force or ()),
+                           progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
+    wall = time.perf_counter() - t0
+    if as_json:
+        stdout.print_json(json.dumps({
+            "campaign": summary.campaign, "wall_time_s": wall, "computed": summary.n_computed,
+            "results": [dataclasses.asdict(r) for r in summary.results], "timings_s": summary.timings_s,
+            "summary": summary.summary_rows, "report": str(summary.report_path)}))
+        return
+    stages = Table(title=f"campaign {summary.campaign}: {summary.n_computed} computed, "
+                         f"{len(summary.results) - summary.n_computed} cached, {wall:.1f} s")
+    for col in ("stage", "version", "status", "label"):
+        stages.add_column(col)
+    for r in summary.results:
+        stages.add_row(r.stage, r.id, "cached" if r.cached else r.status, r.label)
+    stdout.print(stages)
+    table = Table(title="validation: steps that passed (limited steps are flagged, not counted)")
+    for col in ("scenario", "controller", "steps", "passed", "limited", "worst overshoot %", "worst sse %"):
+        table.add_column(col)
+    for row in summary.summary_rows:
+        table.add_row(row["scenario"], row["controller"], str(row["steps"]), str(row["passed"]),
+                      str(row["limited"]), f"{row['max_overshoot_pct']:.1f}", f"{row['max_sse_pct']:.2f}")
+    stdout.print(table)
+    stdout.print(f"report: {summary.report_path}")
+
+
+@app.command()
+def report(
+    ctx: typer.Context,
+    version: str = typer.Argument(..., help="Any version id (prefix, tag): the report covers its lineage."),
+    out: Path = typer.Option(None, "--out", help="Folder to export the HTML into (default STORE/reports)."),
+    force: bool = typer.Option(False, "--force", help="Rebuild even when cached."),
+) -> None:
+    """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
+    from workbench.pipelines.report import build_report
+
+    result, path = build_report(state(ctx).store(), version, force=force, out_dir=out)
+    typer.echo(f"{result.id}\t{path}")
+
+
+def sim_rig_factory(params_file: Path | None, *, default_noise: bool = True):
+    """A factory of simulated rigs for ``serve``: the client's setup may set stiffness, seed, noise."""
+    from workbench.rig import RigParams, SimulatedRig
+    from workbench.rig.net import SetupRefused
+
+    base = RigParams() if params_file is None else RigParams.from_toml(params_file)
+    allowed = {"stiffness_n_per_m", "seed", "noise"}
+
+    def factory(setup: dict):
+        unknown = set(setup) - allowed
+        if unknown:
+            raise SetupRefused(f"unknown setup key(s) {sorted(unknown)}; this rig accepts {sorted(allowed)}")
+        params = base
+        if "stiffness_n_per_m" in setup:
+            params = dataclasses.replace(base, stiffness_n_per_m=float(setup["stiffness_n_per_m"]))
+        return SimulatedRig(params, seed=int(setup.get("seed", 0)), noise=bool(setup.get("noise", default_noise)))
+
+    return factory
+
+
+@rig_app.command("serve")
+def rig_serve(
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback unless told otherwise)."),
+    port: int = typer.Option(7600, "--port", help="TCP port (0 picks a free one and prints it)."),
+    pace: str = typer.Option("lockstep", "--pace", help="lockstep (as fast as the client) or realtime (1/Ts)."),
+    rig_params: Path = typer.Option(None, "--rig-params", help="TOML of RigParams overrides."),
+    max_connections: int = typer.Option(None, "--max-connections", help="Stop after this many clients."),
+) -> None:
+    """Serve the simulated rig over TCP with the network-rig protocol (rig/PROTOCOL.md).
+
+    Clients (`workbench acquire --rig tcp://HOST:PORT`, `workbench.rig.net.NetworkRig`) may set
+    the stiffness, seed and noise in their setup. Stop with Ctrl-C.
+    """
+    from workbench.rig.net import serve
+
+    def ready(h: str, p: int) -> None:
+        typer.echo(f"tcp://{h}:{p}")
+        stderr.print(f"serving the simulated rig on tcp://{h}:{p} ({pace}); Ctrl-C stops")
+
+    try:
+        serve(sim_rig_factory(rig_params), host, port, pace=pace, max_connections=max_connections,
+              ready_callback=ready)
+    except KeyboardInterrupt:
+        stderr.print("stopped")
+
+
+@app.command()
+def energy(
+    ctx: typer.Context,
+    tests: str = typer.Option("step,sine,saw", "--tests", help="Comma-separated tests: step, sine, saw."),
+    noise: bool = typer.Option(False, "--noise/--no-noise", help="2 N rms load-cell noise on or off."),
+    derivative_filter_s: float = typer.Option(None, "--derivative-filter-s",
+                                              help="Derivative filter time constant, s (none: raw difference)."),
+    seed: int = typer.Option(0, "--seed", help="Noise seed."),
+    force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the energy table as JSON."),
+) -> None:
+    """Energy of the hybrid actuator against a valve-controlled system (paper section 3, k = 10 kN/m).
+
+    Prints the saving of each test under both accountings of the valve system (fixed pump, on
+    demand) next to the paper's 60.71 / 55.72 / 43.01 %.
+    """
+    from rich.table import Table
+    from workbench.pipelines.stage_energy import energy as run_energy
+
+    names = tuple(t.strip() for t in tests.split(",") if t.strip())
+    store = state(ctx).store()
+    result = run_energy(store, tests=names, noise=noise, derivative_filter_s=derivative_filter_s, seed=seed,
+                        force=force)
+    df = store.load(result.id).tables["energy"]
+    if as_json:
+        stdout.print_json(df.to_json(orient="records"))
+        return
+    table = Table(title=f"energy {result.id} ({'cached' if result.cached else 'computed'}; noise "
+                        f"{'on' if noise else 'off'}, derivative filter {derivative_filter_s or 'off'})")
+    for col in ("test", "hybrid J", "valve fixed-pump J", "valve on-demand J", "saving vs fixed %",
+                "saving vs on-demand %", "paper %"):
+        table.add_column(col)
+    for _, r in df.iterrows():
+        table.add_row(r["test"], f"{r['hybrid_no_regen_j']:.0f}", f"{r['valve_fixed_pump_j']:.0f}",
+                      f"{r['valve_on_demand_j']:.0f}",
+                      f"{r['saving_hybrid_no_regen_vs_valve_fixed_pump_percent']:.1f}",
+                      f"{r['saving_hybrid_no_regen_vs_valve_on_demand_percent']:.1f}",
+                      f"{r['paper_saving_percent']:.2f}")
+    stdout.print(table)
+    typer.echo(result.id)

@@ -1,0 +1,449 @@
+"""Energy: the hybrid actuator against a valve-controlled system (the seed paper's section 3).
+
+Both systems push the same cylinder against the same 10 kN/m spring and 10 kg load under the
+paper's PID gains (Table 2), on three 40 s force references (``shared/RIG_MODEL.md`` section 4),
+and their energy is integrated under explicitly named accountings:
+
+=====================  =====================================================================
+``hybrid_no_regen``    E_h = ∫ max(V_m·i, 0) dt: the H-bridge supply, no regeneration
+``hybrid_regen_net``   ∫ V_m·i dt: the same with the braking energy returned to the supply
+``valve_fixed_pump``   E_v = p_s·Q_p·T / η_p: a fixed pump at constant pressure (the excess
+                       flow passes the relief valve), as the paper describes its system
+``valve_on_demand``    E_v,d = p_s·∫Q_supply dt / η_p: only the flow the valve draws
+                       (a pressure-compensated pump, or an ideal accumulator)
+=====================  =====================================================================
+
+The saving of Eq. (1) of the paper is ``100 (E_conv − E_new) / E_conv`` (:func:`saving_percent`);
+every saving carries the names of the two accountings it compares.
+
+The hybrid's ``supply_power_w`` of sample k ≥ 1 is the mean V_m·i over the period that ends at
+sample k (the simulation integrates it), so ``E = Σ_{k≥1} p_k·Ts`` is exact for the regen-net
+value; the no-regeneration value rectifies each period's mean, which equals ∫max(V_m·i, 0) dt
+whenever the current keeps its sign within a period (the drive's L/R = 0.75 ms is far below
+Ts = 10 ms, so only a reversal inside a period differs). The valve's supply volume is integrated
+inside its simulation (exact to the RK4 step), not from samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from workbench.rig.base import Controller, RigError
+from workbench.rig.loop import run_closed_loop
+from workbench.rig.params import RigParams
+from workbench.rig.sim import SimulatedRig
+from workbench.rig.valve import CylinderLoad, ValveParams, ValveRig
+
+logger = logging.getLogger(__name__)
+
+#: The three references of section 3, in this order.
+TEST_NAMES: tuple[str, ...] = ("step", "sine", "saw")
+#: Length of every test, s.
+TEST_DURATION_S: float = 40.0
+#: Environment stiffness and load of the paper's Table 2.
+ENERGY_STIFFNESS_N_PER_M: float = 10e3
+ENERGY_MASS_KG: float = 10.0
+
+#: The test references in the paper's force unit (daN); converted only via workbench.design.paper.
+_STEP_PAPER = (50.0, 150.0, 1.0)  # from, to, at t [s]
+_SINE_PAPER = (100.0, 50.0, 0.05)  # mean, amplitude, frequency [Hz]
+_SAW_PAPER = (50.0, 150.0, 10.0)  # from, to, period [s]
+
+HYBRID_ACCOUNTINGS: tuple[str, ...] = ("hybrid_no_regen", "hybrid_regen_net")
+VALVE_ACCOUNTINGS: tuple[str, ...] = ("valve_fixed_pump", "valve_on_demand")
+ACCOUNTING_DEFINITIONS: dict[str, str] = {
+    "hybrid_no_regen": "E_h = sum_k max(V_m i, 0)_k Ts (H-bridge supply, no regeneration)",
+    "hybrid_regen_net": "E_h,net = sum_k (V_m i)_k Ts (braking energy returned to the supply)",
+    "valve_fixed_pump": "E_v = p_s Q_p T / eta_p (fixed pump, excess over the relief valve)",
+    "valve_on_demand": "E_v,d = p_s integral(Q_supply dt) / eta_p (pump delivers only what the valve draws)",
+}
+
+
+class EnergyTestError(ValueError):
+    """A test reference the rig cannot follow (e.g. beyond the stroke), or an unknown test.
+
+    ``test`` names it, ``requested_n`` is the largest force asked for and ``limit_n`` the limit
+    ((L_s − x_c)·k for the stroke).
+    """
+
+    def __init__(self, message: str, *, test: str, requested_n: float = math.nan,
+                 limit_n: float = math.nan) -> None:
+        super().__init__(message)
+        self.test = test
+        self.requested_n = requested_n
+        self.limit_n = limit_n
+
+
+# --- test references ----------------------------------------------------------------------------
+
+def energy_setpoint_n(test: str, t_s: np.ndarray) -> np.ndarray:
+    """The force reference of ``test`` at the times ``t_s`` (s), in N.
+
+    ``step``: 50 → 150 daN at t = 1 s; ``sine``: 100 + 50 sin(2π·0.05 t) daN; ``saw``: 50 → 150 daN
+    over each 10 s period with instant flyback. Raises :class:`EnergyTestError` for another name.
+    """
+    from workbench.design.paper import force_paper_to_n
+
+    t = np.asarray(t_s, dtype=float)
+    if test == "step":
+        lo, hi, t_step = _STEP_PAPER
+        paper = np.where(t < t_step, lo, hi)
+    elif test == "sine":
+        mean, amp, f_hz = _SINE_PAPER
+        paper = mean + amp * np.sin(2.0 * np.pi * f_hz * t)
+    elif test == "saw":
+        lo, hi, period = _SAW_PAPER
+        paper = lo + (hi - lo) * np.mod(t, period) / period
+    else:
+        raise EnergyTestError(f"unknown energy test {test!r}: expected one of {list(TEST_NAMES)}", test=test)
+    return np.asarray(force_paper_to_n(paper), dtype=float)
+
+
+def stroke_force_limit_n(stroke_m: float, contact_m: float, stiffness_n_per_m: float) -> float:
+    """The largest spring force the stroke allows, (L_s − x_c)·k, N."""
+    return (stroke_m - contact_m) * stiffness_n_per_m
+
+
+def check_reachable(test: str, setpoint_n: np.ndarray, limit_n: float) -> None:
+    """Raise :class:`EnergyTestError` if the reference leaves (0, limit_n]."""
+    r = np.asarray(setpoint_n, dtype=float)
+    peak = float(np.max(r))
+    if peak > limit_n:
+        raise EnergyTestError(
+            f"test {test!r} asks for {peak:.0f} N but the stroke limits the force to "
+            f"(L_s - x_c)*k = {limit_n:.0f} N", test=test, requested_n=peak, limit_n=limit_n)
+    if float(np.min(r)) <= 0.0:
+        raise EnergyTestError(f"test {test!r} asks for {float(np.min(r)):.0f} N: the rod must stay in contact "
+                              "(force > 0)", test=test, requested_n=float(np.min(r)), limit_n=limit_n)
+
+
+# --- accounting ---------------------------------------------------------------------------------
+
+def electrical_energy_j(power_w: np.ndarray, ts_s: float, *, regeneration: bool) -> float:
+    """Energy of a per-period supply power (W) over periods of ``ts_s``, J.
+
+    ``power_w[k]`` for k ≥ 1 is the (mean) power of the period that ends at sample k
+    (``power_w[0]`` is the state at the start and is not counted). Without ``regeneration`` negative power (braking)
+    counts as zero: ``Σ_{k≥1} max(p_k, 0)·Ts``; with it, ``Σ_{k≥1} p_k·Ts``.
+    """
+    p = np.asarray(power_w, dtype=float)
+    if p.ndim != 1 or not np.all(np.isfinite(p)):
+        raise ValueError("power_w must be a finite 1-D array")
+    if not (math.isfinite(ts_s) and ts_s > 0.0):
+        raise ValueError(f"ts_s must be finite and > 0, got {ts_s!r}")
+    p = p[1:]
+    if not regeneration:
+        p = np.maximum(p, 0.0)
+    return float(np.sum(p) * ts_s)
+
+
+def fixed_pump_energy_j(supply_pressure_pa: float, pump_flow_m3_s: float, duration_s: float,
+                        efficiency: float) -> float:
+    """E_v = p_s·Q_p·T / η_p, J (the whole pump flow at the supply pressure for the whole test)."""
+    _check_efficiency(efficiency)
+    return supply_pressure_pa * pump_flow_m3_s * duration_s / efficiency
+
+
+def on_demand_energy_j(supply_pressure_pa: float, supply_volume_m3: float, efficiency: float) -> float:
+    """E_v,d = p_s·∫Q_supply dt / η_p, J, from the volume the valve drew from the supply (m³)."""
+    _check_efficiency(efficiency)
+    return supply_pressure_pa * supply_volume_m3 / efficiency
+
+
+def saving_percent(e_conv_j: float, e_new_j: float) -> float:
+    """The paper's Eq. (1): 100 (E_conv − E_new) / E_conv."""
+    if not e_conv_j > 0.0:
+        raise ValueError(f"e_conv_j must be > 0, got {e_conv_j!r}")
+    return 100.0 * (e_conv_j - e_new_j) / e_conv_j
+
+
+def _check_efficiency(efficiency: float) -> None:
+    if not 0.0 < efficiency <= 1.0:
+        raise ValueError(f"efficiency must be in (0, 1], got {efficiency!r}")
+
+
+# --- results ------------------------------------------------------------------------------------
+
+def _readonly(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    out = {}
+    for name, values in columns.items():
+        arr = np.array(values, dtype=float)
+        arr.setflags(write=False)
+        out[name] = arr
+    return out
+
+
+@dataclass(frozen=True)
+class SystemRun:
+    """One system on one test.
+
+    ``columns`` (read-only, one row per sample k = 0..N): ``t_s``, ``setpoint_n``, ``force_n``
+    (load cell), ``duty``, ``pressure_a_pa``, ``pressure_b_pa``, ``supply_power_w``, ``flow_m3_s``
+    (hybrid: pump displacement flow D_p·ω; valve: supply flow, mean over the period),
+    ``cylinder_flow_m3_s`` (A1·dx/dt from the position) and for the valve ``relief_flow_m3_s``
+    and ``spool_position``. ``energy_j`` maps this system's accountings to joules.
+    ``rms_error_n`` is the rms of setpoint − load-cell force over all samples.
+    ``supply_deficit_m3`` (valve only) is the volume the valve drew beyond the pump flow, where
+    holding p_s is an idealisation that flatters the valve system (0 when the pump sufficed).
+    """
+
+    system: str
+    test: str
+    columns: dict[str, np.ndarray]
+    energy_j: dict[str, float]
+    rms_error_n: float
+    supply_deficit_m3: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.system not in ("hybrid", "valve"):
+            raise ValueError(f"system must be 'hybrid' or 'valve', got {self.system!r}")
+        object.__setattr__(self, "columns", _readonly(self.columns))
+
+
+@dataclass(frozen=True)
+class CaseComparison:
+    """The two systems on one test, and the saving for every pair of accountings.
+
+    ``savings_percent[(hybrid_accounting, valve_accounting)]`` is Eq. (1) with that pair.
+    """
+
+    test: str
+    hybrid: SystemRun
+    valve: SystemRun
+    savings_percent: dict[tuple[str, str], float] = field(default_factory=dict)
+
+    def saving(self, hybrid_accounting: str = "hybrid_no_regen",
+               valve_accounting: str = "valve_fixed_pump") -> float:
+        return self.savings_percent[(hybrid_accounting, valve_accounting)]
+
+
+@dataclass(frozen=True)
+class EnergyComparison:
+    """The result of :func:`compare_energy`: one :class:`CaseComparison` per test, plus the
+    assumptions (noise, derivative filter, seed, accountings, efficiencies, ...) as a dict."""
+
+    tests: tuple[CaseComparison, ...]
+    assumptions: dict
+
+    def __getitem__(self, test: str) -> CaseComparison:
+        for tc in self.tests:
+            if tc.test == test:
+                return tc
+        raise KeyError(test)
+
+    def table(self) -> list[dict]:
+        """One flat row per test (J, %, N), for JSON or a markdown table."""
+        rows = []
+        for tc in self.tests:
+            row: dict = {"test": tc.test}
+            for acc in HYBRID_ACCOUNTINGS:
+                row[f"{acc}_j"] = tc.hybrid.energy_j[acc]
+            for acc in VALVE_ACCOUNTINGS:
+                row[f"{acc}_j"] = tc.valve.energy_j[acc]
+            for (h, v), s in tc.savings_percent.items():
+                row[f"saving_{h}_vs_{v}_percent"] = s
+            row["rms_error_hybrid_n"] = tc.hybrid.rms_error_n
+            row["rms_error_valve_n"] = tc.valve.rms_error_n
+            row["valve_supply_deficit_m3"] = tc.valve.supply_deficit_m3
+            rows.append(row)
+        return rows
+
+
+# --- closed loop --------------------------------------------------------------------------------
+
+def _cylinder_flow(position_m: np.ndarray, area_m2: float, ts_s: float) -> np.ndarray:
+    x = np.asarray(position_m, dtype=float)
+    q = np.zeros_like(x)
+    q[1:] = area_m2 * np.diff(x) / ts_s
+    return q
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a))))
+
+
+# --- the comparison -----------------------------------------------------------------------------
+
+def energy_rig_params(params: RigParams | None = None) -> RigParams:
+    """The hybrid's :class:`~workbench.rig.RigParams` at the paper's Table 2 set-up
+    (k = 10 kN/m, m = 10 kg); ``params`` defaults to ``RigParams()``."""
+    base = RigParams() if params is None else params
+    return dataclasses.replace(base, stiffness_n_per_m=ENERGY_STIFFNESS_N_PER_M,
+                               moving_mass_kg=ENERGY_MASS_KG)
+
+
+def paper_pid(system: str, ts_s: float, derivative_filter_s: float | None, *,
+              anti_windup: str | None = "clamp", derivative_on: str = "error"):
+    """The paper's Table 2 PID for ``system`` ('hybrid' or 'valve'), acting on newtons.
+
+    Gains per daN converted by :meth:`workbench.design.paper.PaperPid.gains_si`. The paper does
+    not say how its PID handles saturation; conditional integration (``"clamp"``) is the default
+    here because with Kp/Ki = 135 s back-calculation parks the integrator at −Kp·e during the
+    saturated transit of a 1 kN step and the force then stops ~500 N short for minutes. The
+    derivative acts on the error, as in a textbook (and AMESim) PID; ``"measurement"`` avoids the
+    one-sample kick at the step.
+    """
+    from workbench.design.paper import PAPER_PIDS
+    from workbench.design.pid import PidController
+
+    if system not in ("hybrid", "valve"):
+        raise ValueError(f"system must be 'hybrid' or 'valve', got {system!r}")
+    kp, ki, kd = PAPER_PIDS[{"hybrid": "energy_hybrid", "valve": "energy_valve"}[system]].gains_si()
+    return PidController(kp, ki, kd, ts_s=ts_s, duty_limits=(-1.0, 1.0), derivative_filter_s=derivative_filter_s,
+                         anti_windup=anti_windup, derivative_on=derivative_on)
+
+
+def compare_energy(
+    tests: Sequence[str] = TEST_NAMES,
+    *,
+    noise: bool = False,
+    derivative_filter_s: float | None = None,
+    seed: int = 0,
+    params: RigParams | None = None,
+    valve: ValveParams | None = None,
+    duration_s: float = TEST_DURATION_S,
+    anti_windup: str | None = "clamp",
+    derivative_on: str = "error",
+    controller_factory: Callable[[str, float, float | None], Controller] | None = None,
+) -> EnergyComparison:
+    """Run both systems on each test and account their energy (pure: no I/O, seeded).
+
+    ``params`` is the hybrid's :class:`~workbench.rig.RigParams` (default ``RigParams()``); its
+    stiffness and mass are set to 10 kN/m and 10 kg. ``valve`` a
+    :class:`~workbench.rig.valve.ValveParams` (default ``ValveParams()``). ``noise`` switches the
+    load-cell noise of both rigs; test i uses seed ``seed + i`` for both systems.
+    ``derivative_filter_s`` (None = the paper's unfiltered D-term), ``anti_windup`` and
+    ``derivative_on`` go to both PIDs (:func:`paper_pid`).
+    ``controller_factory(system, ts_s, derivative_filter_s)`` replaces the paper's PIDs.
+
+    Raises :class:`EnergyTestError` for an unknown test or a reference the stroke cannot reach,
+    :class:`~workbench.rig.RigParamError` for bad parameters, :class:`~workbench.rig.RigError`
+    if a run stops early (a truncated run has no meaningful energy).
+
+    Example::
+
+        result = compare_energy(("step",), noise=False)
+        result["step"].saving("hybrid_no_regen", "valve_fixed_pump")
+    """
+    if isinstance(tests, str):
+        tests = (tests,)
+    tests = tuple(tests)
+    if not tests:
+        raise EnergyTestError("no energy test given", test="")
+    if len(set(tests)) != len(tests):
+        raise EnergyTestError(f"energy tests repeat: {list(tests)}", test=",".join(tests))
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise EnergyTestError(f"duration_s must be finite and > 0, got {duration_s!r}", test=",".join(tests))
+    if derivative_filter_s is not None and not (math.isfinite(derivative_filter_s) and derivative_filter_s > 0):
+        raise ValueError(f"derivative_filter_s must be None or > 0 s, got {derivative_filter_s!r}")
+    rig_params = energy_rig_params(params)
+    valve_params = ValveParams() if valve is None else valve
+    load = CylinderLoad.from_rig_params(rig_params)
+    ts = load.ts_s
+    n_steps = int(round(duration_s / ts))
+    t = np.arange(n_steps + 1) * ts
+    limit_n = stroke_force_limit_n(load.stroke_m, load.contact_m, load.stiffness_n_per_m)
+    setpoints = {}
+    for name in tests:
+        r = energy_setpoint_n(name, t)
+        check_reachable(name, r, limit_n)
+        setpoints[name] = r
+    if controller_factory is None:
+        def make_controller(system: str, ts_s: float, tf_s: float | None):
+            return paper_pid(system, ts_s, tf_s, anti_windup=anti_windup, derivative_on=derivative_on)
+    else:
+        make_controller = controller_factory
+    displacement = float(rig_params.pump_displacement_m3_per_rad)
+
+    comparisons = []
+    for i, name in enumerate(tests):
+        r = setpoints[name]
+        preload = float(r[0])
+        runs = {}
+        for system in ("hybrid", "valve"):
+            if system == "hybrid":
+                rig = SimulatedRig(rig_params, seed=seed + i, noise=noise)
+            else:
+                rig = ValveRig(rig_params, valve_params, seed=seed + i, noise=noise)
+            controller = make_controller(system, ts, derivative_filter_s)
+            try:
+                rec = run_closed_loop(rig, controller, r[:-1], preload_n=preload)
+                extra = rig.extra_channels() if system == "valve" else {}
+            finally:
+                rig.close()
+            if rec.aborted is not None:
+                raise RigError(f"energy test {name!r} on the {system} system stopped early at "
+                               f"t = {float(rec['t_s'][-1]):.2f} s: {rec.aborted}", reason=rec.aborted)
+            cols = {c: np.asarray(rec[c], dtype=float) for c in
+                    ("t_s", "setpoint_n", "force_n", "duty", "pressure_a_pa", "pressure_b_pa",
+                     "supply_power_w")}
+            cols["cylinder_flow_m3_s"] = _cylinder_flow(rec["position_m"], load.area_a_m2, ts)
+            if system == "hybrid":
+                cols["flow_m3_s"] = displacement * np.asarray(rec["speed_rad_s"], dtype=float)
+                cols["current_a"] = np.asarray(rec["current_a"], dtype=float)
+                energy = {"hybrid_no_regen": electrical_energy_j(rec["supply_power_w"], ts, regeneration=False),
+                          "hybrid_regen_net": electrical_energy_j(rec["supply_power_w"], ts, regeneration=True)}
+            else:
+                cols["flow_m3_s"] = extra["supply_flow_m3_s"]
+                cols["relief_flow_m3_s"] = extra["relief_flow_m3_s"]
+                cols["spool_position"] = extra["spool_position"]
+                supply_volume = float(extra["supply_volume_m3"][-1] - extra["supply_volume_m3"][0])
+                vp = valve_params
+                energy = {"valve_fixed_pump": fixed_pump_energy_j(vp.supply_pressure_pa, vp.pump_flow_m3_s,
+                                                                  n_steps * ts, vp.pump_efficiency),
+                          "valve_on_demand": on_demand_energy_j(vp.supply_pressure_pa, supply_volume,
+                                                                vp.pump_efficiency)}
+            deficit = float(extra["supply_deficit_m3"][-1]) if system == "valve" else 0.0
+            if deficit > 0.01 * valve_params.pump_flow_m3_s * n_steps * ts:
+                logger.warning("energy test %s: the valve drew %.3g m^3 more than the pump delivers; "
+                               "the held supply pressure flatters the valve system", name, deficit)
+            runs[system] = SystemRun(system=system, test=name, columns=cols, energy_j=energy,
+                                     rms_error_n=_rms(cols["setpoint_n"] - cols["force_n"]),
+                                     supply_deficit_m3=deficit)
+        savings = {(h, v): saving_percent(runs["valve"].energy_j[v], runs["hybrid"].energy_j[h])
+                   for h in HYBRID_ACCOUNTINGS for v in VALVE_ACCOUNTINGS}
+        comparisons.append(CaseComparison(test=name, hybrid=runs["hybrid"], valve=runs["valve"],
+                                          savings_percent=savings))
+        logger.info("energy test %s: hybrid %.0f J, valve %.0f J (fixed pump) / %.0f J (on demand)", name,
+                    runs["hybrid"].energy_j["hybrid_no_regen"], runs["valve"].energy_j["valve_fixed_pump"],
+                    runs["valve"].energy_j["valve_on_demand"])
+
+    assumptions = {
+        "tests": list(tests),
+        "duration_s": n_steps * ts,
+        "ts_s": ts,
+        "stiffness_n_per_m": load.stiffness_n_per_m,
+        "mass_kg": load.mass_kg,
+        "stroke_force_limit_n": limit_n,
+        "noise": bool(noise),
+        "noise_std_n": load.noise_std_n if noise else 0.0,
+        "load_cell_quantum_n": load.quantum_n,
+        "derivative_filter_s": derivative_filter_s,
+        "seed": seed,
+        "controllers": "paper Table 2 PIDs, duty limits +/-1" if controller_factory is None
+                       else "custom controller_factory",
+        "anti_windup": anti_windup if controller_factory is None else None,
+        "derivative_on": derivative_on if controller_factory is None else None,
+        "supply_pressure_pa": valve_params.supply_pressure_pa,
+        "pump_flow_m3_s": valve_params.pump_flow_m3_s,
+        "pump_efficiency": valve_params.pump_efficiency,
+        "hybrid_drive": "lossless H-bridge; supply power V_m i",
+        "power_integration": "zero-order hold: sum over k >= 1 of p_k Ts",
+        "accountings": dict(ACCOUNTING_DEFINITIONS),
+        "rms_error": "setpoint - load-cell force, all samples, N",
+    }
+    return EnergyComparison(tests=tuple(comparisons), assumptions=assumptions)
+
+
+__all__ = [
+    "ACCOUNTING_DEFINITIONS", "ENERGY_MASS_KG", "ENERGY_STIFFNESS_N_PER_M", "EnergyComparison",
+    "EnergyTestError", "HYBRID_ACCOUNTINGS", "SystemRun", "TEST_DURATION_S", "TEST_NAMES",
+    "CaseComparison", "VALVE_ACCOUNTINGS", "check_reachable", "compare_energy", "electrical_energy_j",
+    "energy_rig_params", "fixed_pump_energy_j", "on_demand_energy_j", "paper_pid", "saving_percent",
+    "stroke_force_limit_n", "energy_setpoint_n",
+]

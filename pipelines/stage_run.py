@@ -1,0 +1,100 @@
+"""``workbench run``: the whole campaign, acquire -> identify -> design -> validate -> report.
+
+Every stage is looked up in the store first: with its inputs, parameters and code unchanged it is
+a cache hit and nothing is recomputed, so a second run costs a few catalog lookups; changing one
+parameter recomputes only the stages that depend on it; ``force`` recomputes the named stages (and,
+because their outputs then get new content but the same ids, nothing downstream needs to change
+unless the content did). A run killed mid-way resumes from the last published version, because
+every published version is a cache hit the next time.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from workbench.pipelines.campaign import Campaign
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.stage_acquire import StageResult
+
+log = logging.getLogger(__name__)
+
+STAGES = ("acquire", "identify", "design", "validate", "report")
+
+
+@dataclass
+class RunSummary:
+    campaign: str
+    results: list[StageResult] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    report_path: Path | None = None
+    summary_rows: list[dict] = field(default_factory=list)
+
+    @property
+    def n_computed(self) -> int:
+        return sum(not r.cached for r in self.results)
+
+
+def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), progress_factory=None,
+                 report_dir: Path | None = None) -> RunSummary:
+    """Run every stage of ``campaign``; returns the results with the report's path."""
+    from workbench.pipelines.report import build_report
+    from workbench.pipelines.stage_acquire import acquire
+    from workbench.pipelines.stage_design import design
+    from workbench.pipelines.stage_identify import identify
+    from workbench.pipelines.stage_validate import validate
+
+    unknown = set(force) - set(STAGES)
+    if unknown:
+        raise PipelineError(f"--force: unknown stage(s) {sorted(unknown)}; stages are {', '.join(STAGES)}")
+    summary = RunSummary(campaign=campaign.name)
+
+    def timed(stage, fn):
+        t0 = time.perf_counter()
+        out = fn()
+        summary.timings_s[stage] = summary.timings_s.get(stage, 0.0) + time.perf_counter() - t0
+        return out
+
+    acq = timed("acquire", lambda: acquire(store, campaign.acquire, force="acquire" in force,
+                                           progress_factory=progress_factory))
+    summary.results.extend(acq)
+    bad = [r for r in acq if r.status != "complete"]
+    if bad:
+        raise PipelineError(f"acquisition {bad[0].id} is {bad[0].status} ({bad[0].reason}); "
+                            "fix the rig or the plan and run again")
+    idn = timed("identify", lambda: identify(store, [r.id for r in acq], campaign.identify,
+                                             force="identify" in force))
+    summary.results.append(idn)
+    dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force))
+    summary.results.append(dsg)
+    val = timed("validate", lambda: validate(store, dsg.id, campaign.validate, force="validate" in force,
+                                             progress_factory=progress_factory))
+    summary.results.append(val)
+    if val.status != "complete":
+        raise PipelineError(f"validation {val.id} is {val.status}: {val.reason}")
+    rep, path = timed("report", lambda: build_report(store, val.id, force="report" in force,
+                                                     out_dir=report_dir))
+    summary.results.append(rep)
+    summary.report_path = path
+    summary.summary_rows = _summary_rows(store, val.id)
+    return summary
+
+
+def _summary_rows(store, validate_id: str) -> list[dict]:
+    """One row per (scenario, controller): steps passed, worst overshoot and error."""
+    metrics = store.load(validate_id).tables["metrics"]
+    rows = []
+    for (scenario, controller), g in metrics.groupby(["scenario", "controller"], sort=False):
+        counted = g[~g["limited"]]
+        rows.append({
+            "scenario": scenario,
+            "controller": controller,
+            "steps": len(g),
+            "passed": int(counted["passed"].sum()),
+            "limited": int(g["limited"].sum()),
+            "max_overshoot_pct": float(100 * counted["overshoot"].max()) if len(counted) else float("nan"),
+            "max_sse_pct": float(100 * counted["sse_rel"].abs().max()) if len(counted) else float("nan"),
+        })
+    return rows

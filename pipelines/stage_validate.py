@@ -1,0 +1,197 @@
+"""The validate stage: the designed controller in closed loop on the simulated rig, against PID.
+
+For each scenario (a set-point ladder or small steps at one stiffness) and each controller (the
+design version's QFT controller ``qft``, the paper's published G and F ``paper``, the paper's PID
+baselines ``pid75`` and ``pid30``) the stage runs the closed loop behind the safety supervisor,
+records every channel into ``validation.mcap`` (topics prefixed ``/<scenario>/<controller>``),
+computes per-step metrics into ``metrics.parquet`` and draws the figures. A safety stop ends that
+run, keeps its data, marks the version ``aborted`` and the CLI exits non-zero with the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import numpy as np
+import pandas as pd
+from workbench.pipelines.campaign import ValidateOptions
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.html import figure_png
+from workbench.pipelines.metrics import Limits, step_rows
+from workbench.pipelines.provenance import code_version, environment
+from workbench.pipelines.rigio import write_recording
+from workbench.pipelines.scenarios import Scenario, load_scenarios
+from workbench.pipelines.stage_acquire import StageResult, _no_progress, load_rig_params, safety_limits
+
+log = logging.getLogger(__name__)
+
+STAGE = "validate"
+BASELINES = ("paper", "pid75", "pid30")
+
+
+def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float,
+                         duty_limits: tuple[float, float]) -> dict:
+    """name -> zero-argument factory of a fresh controller (each run starts from clean states)."""
+    from workbench.design import controller_from_dict, paper_controller
+    from workbench.design.pid import PidController
+
+    unknown = set(baselines) - set(BASELINES)
+    if unknown:
+        raise PipelineError(f"unknown baseline(s) {sorted(unknown)}; valid: {', '.join(BASELINES)}")
+    out = {}
+    if design_version is not None:
+        spec = design_version.json["controller"]
+        out["qft"] = lambda: controller_from_dict(spec, duty_limits=duty_limits)
+    for name in baselines:
+        if name == "paper":
+            out["paper"] = lambda: paper_controller(ts_s, duty_limits=duty_limits)
+        else:
+            out[name] = (lambda n=name: PidController.from_paper(n, ts_s, duty_limits=duty_limits,
+                                                                  derivative_filter_s=0.02))
+    return out
+
+
+def _envelope_models(design_version):
+    """Tl and Tu of the design's spec (the paper's when the design used the paper spec)."""
+    from workbench.design import Spec
+
+    spec = Spec.from_dict(design_version.json["spec"])
+    return spec.tracking_lower_tf(), spec.tracking_upper_tf()
+
+
+def scenarios_params(scenarios: tuple[Scenario, ...]) -> list[dict]:
+    return [dataclasses.asdict(s) for s in scenarios]
+
+
+def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = False,
+             progress_factory=None) -> StageResult:
+    """Run every scenario with every controller; one store version with the recordings and metrics."""
+    from workbench.rig import SimulatedRig
+    from workbench.rig.loop import run_closed_loop
+
+    design_id = store.resolve(design_ref)
+    design_version = store.load(design_id)
+    scenarios = load_scenarios(options.scenarios)
+    base_params = load_rig_params("")
+    params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
+              "rig_params": base_params.digest()}
+    cv = code_version(STAGE)
+    if not force:
+        hit = store.find_cached(STAGE, params, [design_id], cv)
+        if hit:
+            return StageResult(STAGE, hit, True)
+
+    ts_s = base_params.ts_s
+    limits = Limits(duty_min=base_params.duty_min, duty_max=base_params.duty_max,
+                    relief_pressure_pa=base_params.relief_pressure_pa, stroke_m=base_params.stroke_m)
+    tl, tu = _envelope_models(design_version)
+    factories = controller_factories(design_version, tuple(options.baselines), ts_s,
+                                     (base_params.duty_min, base_params.duty_max))
+    rows: list[dict] = []
+    runs: dict[str, dict] = {}
+    events: list[dict] = []
+    aborted: list[str] = []
+    t0 = time.perf_counter()
+    with store.draft(STAGE, params, [design_id], cv) as d:
+        with d.recording("validation", session={"stage": STAGE, "design": design_id},
+                         manifest={"design": design_id, "params": params}) as mc:
+            n_total = len(scenarios) * len(factories)
+            done = 0
+            for sc in scenarios:
+                rig_params = dataclasses.replace(base_params, stiffness_n_per_m=sc.stiffness_n_per_m)
+                r, steps = sc.setpoint(ts_s)
+                runs[sc.name] = {}
+                for name, make in factories.items():
+                    rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
+                    with (progress_factory or _no_progress)(f"validate {sc.name} {name}") as cb:
+                        rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
+                                              supervisor=safety_limits(rig_params), progress=cb)
+                    rig.close()
+                    done += 1
+                    runs[sc.name][name] = rec
+                    write_recording(mc, rec, prefix=f"/{sc.name}/{name}")
+                    if rec.aborted:
+                        aborted.append(f"{sc.name}/{name}: {rec.aborted}")
+                        events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)
+                    base = {"scenario": sc.name, "controller": name, "kind": sc.kind,
+                            "stiffness_n_per_m": sc.stiffness_n_per_m}
+                    rows.extend(step_rows(rec, steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
+                                          envelope_check=sc.envelope_check, base=base))
+                    log.info("validate %s %s (%d/%d)%s", sc.name, name, done, n_total,
+                             f" ABORTED {rec.aborted}" if rec.aborted else "")
+        metrics = pd.DataFrame(rows)
+        d.write_table("metrics", metrics, units={"t_start_s": "s", "from_n": "N", "to_n": "N", "step_n": "N",
+                                                 "settling_time_s": "s", "rise_time_s": "s", "sse_n": "N",
+                                                 "iae_n_s": "N*s", "time_saturated_s": "s",
+                                                 "peak_pressure_pa": "Pa", "energy_j": "J",
+                                                 "envelope_excess_n": "N", "stiffness_n_per_m": "N/m"})
+        figures = _figures(d, scenarios, runs, metrics, ts_s, tl, tu)
+        summary = summary_table(metrics)
+        d.write_table("summary", summary, units={})
+        d.manifest.update({
+            "design": design_id,
+            "scenarios": [s.name for s in scenarios],
+            "controllers": list(factories),
+            "figures": figures,
+            "report_tables": ["summary", "metrics"],
+            "aborted_runs": aborted,
+            "events": events,
+            "wall_time_s": time.perf_counter() - t0,
+            "environment": environment(),
+            "notes": [
+                "Steps flagged 'limited' are those where the duty saturated for more than 2 % of the step "
+                "window, or the relief valve or the end of the stroke was reached: the actuator cannot follow "
+                "them linearly, so they are reported with the binding limit and not counted as failures.",
+                "The envelope check compares the load-cell force with the step responses of Tl and Tu "
+                "scaled to each step, within 2 % of the step; the same 5-sample centred moving average is "
+                "applied to the force and to both bounds (which keeps the check necessary for the true "
+                "response) so that the 2 N load-cell noise does not decide it.",
+            ],
+        })
+        if aborted:
+            d.status = "aborted"
+            d.reason = "; ".join(aborted)
+    status = "aborted" if aborted else "complete"
+    return StageResult(STAGE, d.id, False, status, "; ".join(aborted))
+
+
+def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (scenario, controller), g in metrics.groupby(["scenario", "controller"], sort=False):
+        counted = g[~g["limited"]]
+        env = g[g["envelope_checked"]]
+        rows.append({
+            "scenario": scenario, "controller": controller,
+            "stiffness_kN_per_m": float(g["stiffness_n_per_m"].iloc[0]) / 1e3,
+            "steps": int(len(g)), "limited": int(g["limited"].sum()),
+            "passed": int(counted["passed"].sum()), "counted": int(len(counted)),
+            "worst_overshoot_pct": float(100 * counted["overshoot"].max()) if len(counted) else np.nan,
+            "worst_sse_pct": float(100 * counted["sse_rel"].abs().max()) if len(counted) else np.nan,
+            "worst_settling_s": float(counted["settling_time_s"].max()) if len(counted) else np.nan,
+            "inside_envelope": f"{int(env['inside_envelope'].sum())}/{len(env)}" if len(env) else "-",
+            "energy_j": float(g["energy_j"].sum()),
+        })
+    return pd.DataFrame(rows)
+
+
+def _figures(d, scenarios, runs, metrics, ts_s, tl, tu) -> dict[str, str]:
+    from workbench.pipelines.figures_validate import comparison_figure, envelope_figure, ladder_figure
+
+    figures = {}
+    for sc in scenarios:
+        name = f"fig_{sc.name}.png"
+        title = f"{sc.name}: {sc.stiffness_n_per_m / 1e3:g} kN/m"
+        if sc.envelope_check and "qft" in runs[sc.name]:
+            _, steps = sc.setpoint(ts_s)
+            fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], steps, ts_s, tl, tu)
+            d.write_bytes(f"fig_{sc.name}_envelope.png", figure_png(fig))
+            figures[f"fig_{sc.name}_envelope.png"] = f"{title}: QFT response inside the Tl/Tu step envelope"
+        fig = ladder_figure(title + " (force against set-point)", runs[sc.name])
+        d.write_bytes(name, figure_png(fig))
+        figures[name] = f"{title}: force against set-point, every controller"
+    if (metrics["kind"] == "ladder").any():
+        d.write_bytes("fig_comparison.png", figure_png(comparison_figure(metrics)))
+        figures["fig_comparison.png"] = "QFT against PID across the stiffness range (ladder)"
+    return figures

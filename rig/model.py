@@ -1,0 +1,285 @@
+"""The nonlinear model of the hybrid actuator (RIG_MODEL.md 1.2) as numba kernels.
+
+States ``x = [i, w, p_A, p_B, x_p, v]`` (A, rad/s, Pa gauge, Pa gauge, m, m/s); the kernels carry a
+seventh entry, the supply energy ``∫ V_m i dt`` (J) accumulated since the start of the current
+sample period. The input is the duty ``u`` (held constant over each period ``Ts``).
+
+::
+
+    V_m = Vs sat(u, ±1)
+    L di/dt = V_m - R i - Ke w
+    J dw/dt = Kt i - Dp (p_A - p_B) - T_f
+       T_f = [Tc + (Ts - Tc) exp(-(w/w_s)^2)] tanh(w/w_eps) + b w + c_hm Dp |p_A - p_B| tanh(w/w_eps)
+    (V_A/β_e(p_A)) dp_A/dt = Dp w - (C_i + C_c)(p_A - p_B) - C_e (p_A - p_T) + Q_cv,A - Q_po,A - Q_rv,A - A1 v
+    (V_B/β_e(p_B)) dp_B/dt = -Dp w + (C_i + C_c)(p_A - p_B) - C_e (p_B - p_T) + Q_cv,B - Q_po,B - Q_rv,B + A2 v
+    m dv/dt = p_A A1 - p_B A2 - F_env - F_fr + F_stop
+
+Valve openings use ``pos(x)``, a C1 smooth max(x, 0) that is exactly 0 for x <= 0, x^2/(2w) on
+(0, w) and x - w/2 beyond (w = ``valve_smoothing_pa``), so a closed valve passes no flow at all.
+The contact force is ``F_env = max(k (x_p - x_c) + c_env v, 0)`` while ``x_p > x_c`` (a contact
+cannot pull) and 0 otherwise.
+
+Integration: classical RK4 with a fixed step ``dt = Ts / n_sub``. :func:`integrate_period`
+advances one period (lockstep use by a controller), :func:`integrate_open_loop` a whole duty
+sequence in one call and :func:`integrate_batch` many parameter variants in parallel (``prange``).
+All three call the same per-period routine, so they give bit-identical trajectories.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from workbench.rig.params import RigParams
+
+__all__ = [
+    "KERNEL_FIELDS", "N_STATES", "STATE_NAMES", "pack_params", "rhs", "env_force", "integrate_period",
+    "integrate_open_loop", "integrate_batch",
+]
+
+#: Order of the parameter vector the kernels read (all fields of RigParams).
+KERNEL_FIELDS: tuple[str, ...] = RigParams.field_names()
+_IDX = {name: i for i, name in enumerate(KERNEL_FIELDS)}
+
+STATE_NAMES: tuple[str, ...] = ("current_a", "speed_rad_s", "pressure_a_pa", "pressure_b_pa", "position_m",
+                                "velocity_m_s")
+N_STATES = 6
+#: Length of the kernel state (the 6 states + the period's supply energy in J).
+N_KSTATE = 7
+
+# Indices into the parameter vector (module globals are compile-time constants for numba).
+_VS = _IDX["supply_voltage_v"]
+_R = _IDX["armature_resistance_ohm"]
+_L = _IDX["armature_inductance_h"]
+_KT = _IDX["torque_constant_n_m_per_a"]
+_KE = _IDX["back_emf_constant_v_s_per_rad"]
+_J = _IDX["rotor_inertia_kg_m2"]
+_BM = _IDX["motor_viscous_friction_n_m_s_per_rad"]
+_TC = _IDX["motor_coulomb_torque_n_m"]
+_TS = _IDX["motor_breakaway_torque_n_m"]
+_WS = _IDX["motor_stribeck_speed_rad_s"]
+_WE = _IDX["motor_friction_reg_speed_rad_s"]
+_CHM = _IDX["pump_friction_coeff"]
+_DP = _IDX["pump_displacement_m3_per_rad"]
+_CI = _IDX["internal_leakage_m3_per_s_pa"]
+_CE = _IDX["external_leakage_m3_per_s_pa"]
+_CC = _IDX["piston_leakage_m3_per_s_pa"]
+_PT = _IDX["tank_pressure_pa"]
+_KCV = _IDX["makeup_check_coeff_m3_per_s_sqrt_pa"]
+_PCV = _IDX["makeup_check_crack_pa"]
+_KPO = _IDX["pocv_coeff_m3_per_s_sqrt_pa"]
+_PPO = _IDX["pocv_pilot_crack_pa"]
+_DPPO = _IDX["pocv_pilot_span_pa"]
+_PRV = _IDX["relief_pressure_pa"]
+_KRV = _IDX["relief_coeff_m3_per_s_pa"]
+_PTR = _IDX["orifice_transition_pa"]
+_WPOS = _IDX["valve_smoothing_pa"]
+_BETA = _IDX["bulk_modulus_pa"]
+_ALPHA = _IDX["air_fraction"]
+_NPOLY = _IDX["polytropic_index"]
+_PATM = _IDX["atmospheric_pressure_pa"]
+_VA0 = _IDX["dead_volume_a_m3"]
+_VB0 = _IDX["dead_volume_b_m3"]
+_A1 = _IDX["piston_area_m2"]
+_A2 = _IDX["annulus_area_m2"]
+_LS = _IDX["stroke_m"]
+_M = _IDX["moving_mass_kg"]
+_FC = _IDX["seal_coulomb_n"]
+_FS = _IDX["seal_breakaway_n"]
+_VS_ST = _IDX["seal_stribeck_speed_m_s"]
+_VE = _IDX["seal_reg_speed_m_s"]
+_SIG = _IDX["seal_viscous_n_s_per_m"]
+_KST = _IDX["end_stop_stiffness_n_per_m"]
+_CST = _IDX["end_stop_damping_n_s_per_m"]
+_K = _IDX["stiffness_n_per_m"]
+_CENV = _IDX["env_damping_n_s_per_m"]
+_XC = _IDX["contact_position_m"]
+
+
+def pack_params(params: RigParams) -> np.ndarray:
+    """The parameter vector (float64, order :data:`KERNEL_FIELDS`) the kernels read."""
+    return np.array([getattr(params, name) for name in KERNEL_FIELDS], dtype=np.float64)
+
+
+@nb.njit(cache=True, inline="always")
+def _pos(x, w):
+    # C1 smooth max(x, 0): exactly 0 for x <= 0
+    if x <= 0.0:
+        return 0.0
+    if x < w:
+        return 0.5 * x * x / w
+    return x - 0.5 * w
+
+
+@nb.njit(cache=True, inline="always")
+def _orifice(dp, ptr):
+    # turbulent orifice with a laminar core: dp / (dp^2 + ptr^2)^(1/4)
+    return dp / math.sqrt(math.sqrt(dp * dp + ptr * ptr))
+
+
+@nb.njit(cache=True, inline="always")
+def _beta_eff(p, P):
+    patm = P[_PATM]
+    pa = p + patm
+    if pa < 1e-3 * patm:  # keep the air law defined if a chamber is driven far into vacuum
+        pa = 1e-3 * patm
+    alpha = P[_ALPHA]
+    beta = P[_BETA]
+    r = (patm / pa) ** (1.0 / P[_NPOLY])
+    return beta * ((1.0 - alpha) + alpha * r) / ((1.0 - alpha) + alpha * r * beta / (P[_NPOLY] * pa))
+
+
+@nb.njit(cache=True)
+def env_force(xp, v, P):
+    """Contact (load-cell) force in N: ``max(k (x_p - x_c) + c_env v, 0)`` in contact, else 0."""
+    d = xp - P[_XC]
+    if d <= 0.0:
+        return 0.0
+    f = P[_K] * d + P[_CENV] * v
+    return f if f > 0.0 else 0.0
+
+
+@nb.njit(cache=True)
+def rhs(x, u, P, dx):
+    """Write dx/dt of the kernel state ``x`` (length >= 6; dx[6] = supply power V_m i) for duty ``u``."""
+    i = x[0]
+    w = x[1]
+    pA = x[2]
+    pB = x[3]
+    xp = x[4]
+    v = x[5]
+    us = u
+    if us > 1.0:
+        us = 1.0
+    elif us < -1.0:
+        us = -1.0
+    vm = P[_VS] * us
+    # motor
+    dpl = pA - pB
+    tw = math.tanh(w / P[_WE])
+    wr = w / P[_WS]
+    tf = ((P[_TC] + (P[_TS] - P[_TC]) * math.exp(-wr * wr)) * tw + P[_BM] * w
+          + P[_CHM] * P[_DP] * abs(dpl) * tw)
+    di = (vm - P[_R] * i - P[_KE] * w) / P[_L]
+    dw = (P[_KT] * i - P[_DP] * dpl - tf) / P[_J]
+    # valves
+    pT = P[_PT]
+    ptr = P[_PTR]
+    wp = P[_WPOS]
+    qcv_a = P[_KCV] * _pos(pT - P[_PCV] - pA, wp) / math.sqrt(math.sqrt((pT - pA) ** 2 + ptr * ptr))
+    qcv_b = P[_KCV] * _pos(pT - P[_PCV] - pB, wp) / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
+    s_b = _pos(pA - pB - P[_PPO], wp) / P[_DPPO]
+    if s_b > 1.0:
+        s_b = 1.0
+    s_a = _pos(pB - pA - P[_PPO], wp) / P[_DPPO]
+    if s_a > 1.0:
+        s_a = 1.0
+    qpo_a = P[_KPO] * s_a * _orifice(pA - pT, ptr)
+    qpo_b = P[_KPO] * s_b * _orifice(pB - pT, ptr)
+    qrv_a = P[_KRV] * _pos(pA - P[_PRV], wp)
+    qrv_b = P[_KRV] * _pos(pB - P[_PRV], wp)
+    # chambers
+    A1 = P[_A1]
+    A2 = P[_A2]
+    va = P[_VA0] + A1 * xp
+    vb = P[_VB0] + A2 * (P[_LS] - xp)
+    vmin = 1e-3 * min(P[_VA0], P[_VB0])
+    if va < vmin:
+        va = vmin
+    if vb < vmin:
+        vb = vmin
+    qpump = P[_DP] * w
+    qleak = (P[_CI] + P[_CC]) * dpl
+    dpa = (_beta_eff(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a - A1 * v)
+    dpb = (_beta_eff(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b + A2 * v)
+    # piston
+    vr = v / P[_VS_ST]
+    ffr = (P[_FC] + (P[_FS] - P[_FC]) * math.exp(-vr * vr)) * math.tanh(v / P[_VE]) + P[_SIG] * v
+    fstop = 0.0
+    if xp > P[_LS]:
+        fstop = -P[_KST] * (xp - P[_LS]) - P[_CST] * v
+    elif xp < 0.0:
+        fstop = -P[_KST] * xp - P[_CST] * v
+    dv = (pA * A1 - pB * A2 - env_force(xp, v, P) - ffr + fstop) / P[_M]
+    dx[0] = di
+    dx[1] = dw
+    dx[2] = dpa
+    dx[3] = dpb
+    dx[4] = v
+    dx[5] = dv
+    dx[6] = vm * i
+
+
+@nb.njit(cache=True)
+def _period(x, u, P, n_sub, dt, k1, k2, k3, k4, xt):
+    # one sample period of RK4 with the duty held; x[6] restarts at 0 (energy of this period)
+    x[6] = 0.0
+    n = x.shape[0]
+    for _ in range(n_sub):
+        rhs(x, u, P, k1)
+        for j in range(n):
+            xt[j] = x[j] + 0.5 * dt * k1[j]
+        rhs(xt, u, P, k2)
+        for j in range(n):
+            xt[j] = x[j] + 0.5 * dt * k2[j]
+        rhs(xt, u, P, k3)
+        for j in range(n):
+            xt[j] = x[j] + dt * k3[j]
+        rhs(xt, u, P, k4)
+        for j in range(n):
+            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@nb.njit(cache=True)
+def integrate_period(x, u, P, n_sub, dt):
+    """Advance the kernel state ``x`` (float64[7], in place) over one period of ``n_sub`` RK4 steps."""
+    k1 = np.empty(N_KSTATE)
+    k2 = np.empty(N_KSTATE)
+    k3 = np.empty(N_KSTATE)
+    k4 = np.empty(N_KSTATE)
+    xt = np.empty(N_KSTATE)
+    _period(x, u, P, n_sub, dt, k1, k2, k3, k4, xt)
+
+
+@nb.njit(cache=True)
+def integrate_open_loop(x0, duties, P, n_sub, dt):
+    """Integrate a duty sequence from ``x0`` (float64[7]); return the kernel states at the end of
+    every period, shape (len(duties), 7) (column 6 = supply energy of that period, J)."""
+    n = duties.shape[0]
+    out = np.empty((n, N_KSTATE))
+    x = x0.copy()
+    k1 = np.empty(N_KSTATE)
+    k2 = np.empty(N_KSTATE)
+    k3 = np.empty(N_KSTATE)
+    k4 = np.empty(N_KSTATE)
+    xt = np.empty(N_KSTATE)
+    for k in range(n):
+        _period(x, duties[k], P, n_sub, dt, k1, k2, k3, k4, xt)
+        for j in range(N_KSTATE):
+            out[k, j] = x[j]
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def integrate_batch(X0, duties, PM, n_sub, dt):
+    """Many variants at once: ``X0`` (M, 7), ``PM`` (M, n_params), shared ``duties`` (N,).
+
+    Returns the noise-free contact force (M, N + 1) in N, column 0 at the initial state.
+    """
+    m = X0.shape[0]
+    n = duties.shape[0]
+    force = np.empty((m, n + 1))
+    for r in nb.prange(m):
+        x = X0[r].copy()
+        P = PM[r]
+        k1 = np.empty(N_KSTATE)
+        k2 = np.empty(N_KSTATE)
+        k3 = np.empty(N_KSTATE)
+        k4 = np.empty(N_KSTATE)
+        xt = np.empty(N_KSTATE)
+        force[r, 0] = env_force(x[4], x[5], P)
+        for k in range(n):
+            _period(x, duties[k], P, n_sub, dt, k1, k2, k3, k4, xt)
+            force[r, k + 1] = env_force(x[4], x[5], P)
+    return force

@@ -1,0 +1,147 @@
+"""The store commands end to end through CliRunner with a temporary store."""
+
+import json
+import os
+import sqlite3
+
+import pytest
+from typer.testing import CliRunner
+from workbench.datasets import SCHEMA_VERSION, Store
+from workbench.pipelines.cli import app
+
+WIDE = {"COLUMNS": "250"}
+
+
+def _invoke(root, *args, env=None):
+    result = CliRunner().invoke(app, ["--store", str(root), *args], env=env or WIDE)
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result
+
+
+def _populate(root):
+    store = Store(root)
+    ids = []
+    for seed in range(3):
+        with store.draft("acquire", {"seed": seed}, [], "0.1") as d:
+            d.write_json("plan", {"seed": seed})
+        ids.append(d.id)
+    with store.draft("identify", {"order": 2}, ids[:2], "0.1") as ident:
+        ident.write_json("family", {"n": 2})
+    with store.draft("design", {}, [ident.id], "0.1") as design:
+        design.write_json("controller", {})
+    store.close()
+    return ids, ident.id, design.id
+
+
+def _one_line_error(result):
+    assert result.exit_code == 1
+    assert "Traceback" not in result.output + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    return lines[0]
+
+
+def test_ls_table_and_json(tmp_path):
+    ids, ident, design = _populate(tmp_path)
+    result = _invoke(tmp_path, "ls")
+    assert result.exit_code == 0
+    for vid in [*ids, ident, design]:
+        assert vid in result.stdout
+    assert result.stderr == ""
+    rows = json.loads(_invoke(tmp_path, "ls", "--json").stdout)
+    assert [r["id"] for r in rows] == [*ids, ident, design]
+    assert rows[3]["inputs"] == ids[:2] and rows[0]["params"] == {"seed": 0}
+    only = json.loads(_invoke(tmp_path, "ls", "--stage", "identify", "--json").stdout)
+    assert [r["id"] for r in only] == [ident]
+
+
+def test_show_and_lineage(tmp_path):
+    ids, ident, design = _populate(tmp_path)
+    shown = json.loads(_invoke(tmp_path, "show", design[:7], "--json").stdout)
+    assert shown["id"] == design and shown["inputs"] == [ident]
+    assert {a["name"] for a in shown["artefacts"]} == {"controller.json", "manifest.json"}
+    text = _invoke(tmp_path, "show", "latest:identify").stdout
+    assert ident in text and "family.json" in text and ids[0] in text
+    tree = _invoke(tmp_path, "lineage", design)
+    assert tree.exit_code == 0
+    lines = tree.stdout.splitlines()
+    assert design in lines[0] and any(ident in line for line in lines[1:])
+    assert sum(any(a in line for a in ids[:2]) for line in lines) == 2 and ids[2] not in tree.stdout
+    rows = json.loads(_invoke(tmp_path, "lineage", design, "--json").stdout)
+    assert {r["id"]: r["depth"] for r in rows} == {design: 0, ident: 1, ids[0]: 2, ids[1]: 2}
+
+
+def test_unknown_id_is_one_line_listing_candidates(tmp_path):
+    ids, ident, design = _populate(tmp_path)
+    for args in (["show", "acq-ffffffffffff"], ["lineage", "nothing"], ["verify", "zzz"], ["tag", "x", "t"]):
+        line = _one_line_error(_invoke(tmp_path, *args))
+        assert "no version matches" in line and "candidates:" in line
+    line = _one_line_error(_invoke(tmp_path, "show", "acq-ffffffffffff"))
+    assert any(vid in line for vid in ids)
+
+
+def test_ambiguous_prefix_is_one_line_listing_the_matches(tmp_path):
+    ids, _, _ = _populate(tmp_path)
+    line = _one_line_error(_invoke(tmp_path, "show", "acq-"))
+    assert "ambiguous" in line and all(vid in line for vid in ids)
+
+
+@pytest.mark.parametrize("bad", ["../x", "a/b", "a\x01b", ".."])
+def test_bad_ids_and_tags_are_rejected(tmp_path, bad):
+    ids, _, _ = _populate(tmp_path)
+    assert "invalid reference" in _one_line_error(_invoke(tmp_path, "show", bad))
+    assert "invalid tag" in _one_line_error(_invoke(tmp_path, "tag", ids[0], bad))
+
+
+def test_tag_then_use_it(tmp_path):
+    ids, ident, _ = _populate(tmp_path)
+    result = _invoke(tmp_path, "tag", ident, "baseline")
+    assert result.exit_code == 0 and f"baseline -> {ident}" in result.stdout
+    assert json.loads(_invoke(tmp_path, "show", "baseline", "--json").stdout)["id"] == ident
+    assert "already points" in _one_line_error(_invoke(tmp_path, "tag", ids[0], "baseline"))
+    assert _invoke(tmp_path, "tag", ids[0], "baseline", "--move").exit_code == 0
+    assert json.loads(_invoke(tmp_path, "show", "baseline", "--json").stdout)["id"] == ids[0]
+    assert "baseline" in _invoke(tmp_path, "ls").stdout
+
+
+def test_verify_ok_then_tampered(tmp_path):
+    ids, ident, _ = _populate(tmp_path)
+    ok = _invoke(tmp_path, "verify")
+    assert ok.exit_code == 0 and ok.stdout.startswith("ok")
+    assert _invoke(tmp_path, "verify", ident).exit_code == 0
+    path = Store(tmp_path).artefact_path(ident, "family.json")
+    os.chmod(path, 0o644)
+    path.write_bytes(path.read_bytes().replace(b"2", b"3"))
+    bad = _invoke(tmp_path, "verify")
+    assert bad.exit_code == 1 and f"{ident}/family.json" in bad.stdout and "content changed" in bad.stdout
+    report = json.loads(_invoke(tmp_path, "verify", "--json").stdout)
+    assert not report["ok"] and report["problems"][0]["artefact"] == "family.json"
+    assert _invoke(tmp_path, "verify", ids[0]).exit_code == 0
+
+
+def test_gc_dry_run_then_for_real(tmp_path):
+    _populate(tmp_path)
+    orphan = tmp_path / "objects" / "ff" / ("0" * 62)
+    orphan.parent.mkdir(exist_ok=True)
+    orphan.write_bytes(b"orphan")
+    dry = _invoke(tmp_path, "gc", "--dry-run")
+    assert dry.exit_code == 0 and "would remove object ff" in dry.stdout and orphan.exists()
+    real = json.loads(_invoke(tmp_path, "gc", "--json").stdout)
+    assert real["objects"] == ["ff" + "0" * 62] and not orphan.exists()
+    assert _invoke(tmp_path, "verify").exit_code == 0
+
+
+def test_newer_schema_is_refused_by_the_cli(tmp_path):
+    _populate(tmp_path)
+    db = sqlite3.connect(tmp_path / "catalog.sqlite")
+    db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 5),))
+    db.commit()
+    db.close()
+    line = _one_line_error(_invoke(tmp_path, "ls"))
+    assert "newer" in line and str(SCHEMA_VERSION + 5) in line
+
+
+def test_store_from_environment(tmp_path, monkeypatch):
+    ids, _, _ = _populate(tmp_path)
+    result = CliRunner().invoke(app, ["ls", "--json"], env={**WIDE, "WORKBENCH_STORE": str(tmp_path)})
+    assert [r["id"] for r in json.loads(result.stdout)][:3] == ids

@@ -1,0 +1,233 @@
+"""Energy accounting and the hybrid-vs-valve comparison runner (workbench.pipelines.energy)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from workbench.pipelines.energy import (
+    HYBRID_ACCOUNTINGS,
+    VALVE_ACCOUNTINGS,
+    EnergyTestError,
+    check_reachable,
+    compare_energy,
+    electrical_energy_j,
+    energy_setpoint_n,
+    fixed_pump_energy_j,
+    on_demand_energy_j,
+    saving_percent,
+)
+from workbench.rig.params import RigParams
+from workbench.rig.valve import ValveParams, ValveRig
+
+L_PER_MIN = 1e-3 / 60.0
+
+
+# --- the integrals on hand-computable cases ------------------------------------------------------
+
+@settings(derandomize=True, deadline=None, max_examples=30)
+@given(v=st.floats(1.0, 48.0), i=st.floats(0.01, 60.0), n=st.integers(1, 5000), ts=st.sampled_from([0.01, 0.001]))
+def test_constant_power_gives_v_i_t(v, i, n, ts):
+    power = np.full(n + 1, v * i)
+    power[0] = 1e6  # sample k = 0 is the state at the start, never counted
+    for regen in (False, True):
+        assert electrical_energy_j(power, ts, regeneration=regen) == pytest.approx(v * i * n * ts, rel=1e-12)
+
+
+def test_braking_counts_only_with_regeneration():
+    # 10 periods driving at 120 W, 10 braking at -40 W, Ts = 0.01 s
+    power = np.concatenate([[0.0], np.full(10, 120.0), np.full(10, -40.0)])
+    assert electrical_energy_j(power, 0.01, regeneration=False) == pytest.approx(12.0)
+    assert electrical_energy_j(power, 0.01, regeneration=True) == pytest.approx(8.0)
+
+
+def test_fixed_pump_interval():
+    # 15 MPa x 2.5 L/min = 625 W hydraulic; / 0.85 over 40 s
+    assert fixed_pump_energy_j(15e6, 2.5 * L_PER_MIN, 40.0, 0.85) == pytest.approx(625.0 * 40.0 / 0.85)
+    assert on_demand_energy_j(15e6, 1e-3, 0.5) == pytest.approx(15e6 * 1e-3 / 0.5)
+
+
+def test_fixed_pump_energy_equals_the_valve_rigs_sampled_power():
+    """The valve rig reports p_s Q_p / eta_p each period; integrating it gives E_v of the formula."""
+    p = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3)
+    valve = ValveParams()
+    rig = ValveRig(p, valve, noise=False)
+    samples = [rig.start(500.0)] + [rig.step(rig.equilibrium_duty) for _ in range(300)]
+    e = electrical_energy_j(np.array([s.supply_power_w for s in samples]), p.ts_s, regeneration=False)
+    expected = valve.supply_pressure_pa * valve.pump_flow_m3_s * 300 * p.ts_s / valve.pump_efficiency
+    assert e == pytest.approx(expected, rel=1e-12)
+    assert e == pytest.approx(fixed_pump_energy_j(valve.supply_pressure_pa, valve.pump_flow_m3_s, 3.0,
+                                                  valve.pump_efficiency))
+
+
+def test_on_demand_at_hold_is_the_null_leakage():
+    """Holding at null the valve draws only its leakage, ~0.12 L/min, so E_v,d ~ p_s 0.12 L/min T / eta."""
+    p = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3)
+    valve = ValveParams()
+    rig = ValveRig(p, valve, noise=False)
+    rig.start(2356.0)  # close to p_A = p_B = p_s/2: the spool sits at null
+    assert abs(rig.equilibrium_duty) < 0.01
+    for _ in range(200):
+        rig.step(rig.equilibrium_duty)
+    vol = rig.extra_channels()["supply_volume_m3"][-1]
+    e = on_demand_energy_j(valve.supply_pressure_pa, vol, valve.pump_efficiency)
+    assert e == pytest.approx(15e6 * 0.12 * L_PER_MIN * 2.0 / 0.85, rel=0.02)
+
+
+def test_bad_inputs_to_the_integrals():
+    with pytest.raises(ValueError):
+        electrical_energy_j(np.array([0.0, np.nan]), 0.01, regeneration=False)
+    with pytest.raises(ValueError):
+        electrical_energy_j(np.zeros(3), 0.0, regeneration=False)
+    with pytest.raises(ValueError):
+        fixed_pump_energy_j(15e6, 1e-5, 1.0, 1.2)
+    with pytest.raises(ValueError):
+        saving_percent(0.0, 1.0)
+
+
+def test_saving_is_eq1():
+    assert saving_percent(1000.0, 392.9) == pytest.approx(60.71)
+    assert saving_percent(100.0, 150.0) == pytest.approx(-50.0)
+
+
+# --- test references -----------------------------------------------------------------------------
+
+def test_references_in_newton():
+    t = np.array([0.0, 0.99, 1.0, 20.0])
+    assert energy_setpoint_n("step", t) == pytest.approx([500.0, 500.0, 1500.0, 1500.0])
+    ts = np.arange(0.0, 40.0, 0.01)
+    sine = energy_setpoint_n("sine", ts)
+    assert sine.mean() == pytest.approx(1000.0, abs=1e-6)
+    assert sine.max() == pytest.approx(1500.0, abs=1e-3) and sine.min() == pytest.approx(500.0, abs=1e-3)
+    assert energy_setpoint_n("sine", np.array([5.0]))[0] == pytest.approx(1500.0)  # quarter of 20 s
+    saw = energy_setpoint_n("saw", np.array([0.0, 5.0, 9.99, 10.0, 15.0]))
+    assert saw == pytest.approx([500.0, 1000.0, 1499.0, 500.0, 1000.0])
+
+
+def test_unknown_test_is_rejected():
+    with pytest.raises(EnergyTestError) as info:
+        energy_setpoint_n("square", np.zeros(3))
+    assert info.value.test == "square"
+
+
+def test_stroke_limit_is_computed_from_params_and_named():
+    p = dataclasses.replace(RigParams(), stroke_m=0.1)  # (0.1 - 0.02) m x 10 kN/m = 800 N < 1500 N
+    limit = (p.stroke_m - p.contact_position_m) * 10e3
+    with pytest.raises(EnergyTestError) as info:
+        compare_energy(("step",), params=p, duration_s=2.0)
+    assert info.value.limit_n == pytest.approx(limit)
+    assert info.value.requested_n == pytest.approx(1500.0)
+    assert f"{limit:.0f} N" in str(info.value)
+    with pytest.raises(EnergyTestError):
+        check_reachable("x", np.array([100.0, 2900.0]), 2800.0)
+    check_reachable("x", np.array([100.0, 2800.0]), 2800.0)
+
+
+def test_bad_runner_arguments():
+    with pytest.raises(EnergyTestError):
+        compare_energy(("step", "step"), duration_s=1.0)
+    with pytest.raises(EnergyTestError):
+        compare_energy((), duration_s=1.0)
+    with pytest.raises(ValueError):
+        compare_energy(("step",), duration_s=1.0, derivative_filter_s=-0.02)
+
+
+# --- the comparison runner -----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def short_step():
+    return compare_energy(("step",), noise=False, seed=3, duration_s=6.0)
+
+
+def test_comparison_structure_and_accountings(short_step):
+    tc = short_step["step"]
+    valve = ValveParams()
+    assert set(tc.hybrid.energy_j) == set(HYBRID_ACCOUNTINGS)
+    assert set(tc.valve.energy_j) == set(VALVE_ACCOUNTINGS)
+    assert set(tc.savings_percent) == {(h, v) for h in HYBRID_ACCOUNTINGS for v in VALVE_ACCOUNTINGS}
+    assert tc.valve.energy_j["valve_fixed_pump"] == pytest.approx(
+        valve.supply_pressure_pa * valve.pump_flow_m3_s * 6.0 / valve.pump_efficiency)
+    for (h, v), s in tc.savings_percent.items():
+        assert s == pytest.approx(100.0 * (1.0 - tc.hybrid.energy_j[h] / tc.valve.energy_j[v]))
+    # regeneration can only lower the bill; the on-demand supply never exceeds the fixed pump
+    assert tc.hybrid.energy_j["hybrid_regen_net"] <= tc.hybrid.energy_j["hybrid_no_regen"]
+    assert tc.valve.energy_j["valve_on_demand"] < tc.valve.energy_j["valve_fixed_pump"]
+    a = short_step.assumptions
+    assert a["noise"] is False and a["derivative_filter_s"] is None and a["stiffness_n_per_m"] == 10e3
+    assert set(a["accountings"]) == set(HYBRID_ACCOUNTINGS) | set(VALVE_ACCOUNTINGS)
+    n = int(round(6.0 / 0.01)) + 1
+    for run in (tc.hybrid, tc.valve):
+        assert all(len(col) == n for col in run.columns.values())
+        assert not run.columns["force_n"].flags.writeable
+    rows = short_step.table()
+    assert rows[0]["test"] == "step" and "saving_hybrid_no_regen_vs_valve_fixed_pump_percent" in rows[0]
+
+
+def test_both_systems_track_the_step(short_step):
+    for run in (short_step["step"].hybrid, short_step["step"].valve):
+        f = run.columns["force_n"]
+        assert f[-1] == pytest.approx(1500.0, abs=20.0)
+        assert np.max(f) < 1500.0 * 1.1
+
+
+def test_energy_covers_the_work_done_on_the_spring(short_step):
+    """Second law: each supply delivers at least the spring's stored energy gain (1/2) k (x1^2 - x0^2)."""
+    k = 10e3
+    tc = short_step["step"]
+    f0, f1 = tc.hybrid.columns["force_n"][0], tc.hybrid.columns["force_n"][-1]
+    spring_gain = (f1**2 - f0**2) / (2.0 * k)
+    assert tc.hybrid.energy_j["hybrid_regen_net"] > spring_gain
+    valve = ValveParams()
+    hydraulic_in = tc.valve.energy_j["valve_on_demand"] * valve.pump_efficiency
+    assert hydraulic_in > spring_gain
+
+
+def test_determinism_and_seed():
+    a = compare_energy(("sine",), noise=True, seed=5, duration_s=2.0)
+    b = compare_energy(("sine",), noise=True, seed=5, duration_s=2.0)
+    c = compare_energy(("sine",), noise=True, seed=6, duration_s=2.0)
+    assert a.table() == b.table()
+    assert a["sine"].hybrid.energy_j != c["sine"].hybrid.energy_j
+
+
+def test_noise_through_the_raw_d_term_costs_energy_and_a_filter_removes_most():
+    clean = compare_energy(("sine",), noise=False, duration_s=4.0)["sine"].hybrid.energy_j["hybrid_no_regen"]
+    noisy = compare_energy(("sine",), noise=True, duration_s=4.0)["sine"].hybrid.energy_j["hybrid_no_regen"]
+    filt = compare_energy(("sine",), noise=True, duration_s=4.0,
+                          derivative_filter_s=0.03)["sine"].hybrid.energy_j["hybrid_no_regen"]
+    assert noisy > 3.0 * clean
+    assert clean < filt < noisy
+    assert not math.isclose(filt, noisy)
+
+
+def test_custom_controller_factory_is_used():
+    seen = []
+
+    def factory(system, ts_s, tf_s):
+        from workbench.design.pid import PidController
+
+        seen.append(system)
+        return PidController(0.0, 0.0, 0.0, ts_s=ts_s)
+
+    res = compare_energy(("step",), duration_s=1.5, controller_factory=factory)
+    assert seen == ["hybrid", "valve"]
+    assert res.assumptions["controllers"] == "custom controller_factory"
+    # a zero controller holds u0: the force stays at the preload, far from 1500 N
+    assert res["step"].hybrid.columns["force_n"][-1] == pytest.approx(500.0, abs=5.0)
+
+
+def test_figures_render(short_step):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from workbench.pipelines.figures_energy import energy_figures, plot_energy_summary, plot_energy_test
+
+    fig = plot_energy_test(short_step["step"])
+    assert len(fig.axes) == 3
+    assert len(plot_energy_summary(short_step).axes) == 2
+    figs = energy_figures(short_step)
+    assert set(figs) == {"energy_step", "energy_summary"}
