@@ -10,6 +10,11 @@ from __future__ import annotations
 import logging
 import os
 import sys
+
+# The fits and simulations here work on small matrices; on a 2-core machine multi-threaded BLAS
+# only fights over the cores (a P2 fit of 23 000 samples: 0.25 s single-threaded, 1.1 s default).
+# Set before numpy is first imported; an explicit setting in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from dataclasses import dataclass
 from importlib.metadata import version as _dist_version
 from pathlib import Path
@@ -104,6 +109,7 @@ def domain_errors() -> tuple[type[BaseException], ...]:
         ("workbench.ident", ("IdentificationError", "IdentDataError")),
         ("workbench.design", ("SpecError", "DesignInfeasibleError", "DesignError")),
         ("workbench.pipelines.errors", ("PipelineError",)),
+        ("workbench.pipelines.records", ("RecordError",)),
     ):
         mod = sys.modules.get(module)  # a module that was never imported cannot have raised
         if mod is None:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from workbench.design.timeresp import step_metrics
 
-#: A step is "limited" when the duty sits at its limit for longer than this fraction of the window.
-SATURATION_FRACTION = 0.02
+#: Settling allowance after the fastest possible transit when the spec gives none (s).
+DEFAULT_SETTLE_S = 1.5
 #: Envelope tolerance, as a fraction of the step size (the issue's 2 %).
 ENVELOPE_TOL = 0.02
 #: Samples of the centred moving average applied before the envelope check (load-cell noise).
@@ -54,8 +54,17 @@ def envelope_responses(tl, tu, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, envelope_check: bool = False,
-              base: dict | None = None) -> list[dict]:
-    """One dict per step of ``steps`` = [(start sample, from N, to N), ...] in recording ``rec``."""
+              base: dict | None = None, min_transit_s: list[float] | None = None,
+              settle_s: float = DEFAULT_SETTLE_S) -> list[dict]:
+    """One dict per step of ``steps`` = [(start sample, from N, to N), ...] in recording ``rec``.
+
+    ``min_transit_s[i]`` is the shortest time in which the actuator can bring the force from the
+    step's start to its target at all (full duty from rest, see
+    ``workbench.pipelines.stage_validate.min_transit_time_s``). A step whose window is shorter than
+    that transit plus the spec's settling time ``settle_s`` cannot physically be completed within
+    its duration: it is slew-limited, its metrics are reported with the reason, and it is not
+    counted as a failure. A step whose duty saturates only for part of the transit is counted.
+    """
     force = np.asarray(rec["force_n"], dtype=float)
     duty = np.asarray(rec["duty"], dtype=float)
     p_a = np.asarray(rec["pressure_a_pa"], dtype=float)
@@ -79,9 +88,12 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
         d = duty[start + 1:stop]
         at_limit = (d >= limits.duty_max - 1e-9) | (d <= limits.duty_min + 1e-9)
         t_sat = float(at_limit.sum() * ts_s)
+        window_s = (stop - start) * ts_s
+        transit = float("nan") if min_transit_s is None else float(min_transit_s[i])
         reasons = []
-        if at_limit.mean() > SATURATION_FRACTION:
-            reasons.append(f"duty saturated for {t_sat:.2f} s (slew-limited)")
+        if transit + settle_s > window_s:
+            reasons.append(f"slew-limited: full duty needs {transit:.2f} s to get there, + {settle_s:g} s to "
+                           f"settle > the {window_s:.1f} s step")
         if np.nanmax(np.maximum(p_a[sl], p_b[sl])) >= 0.97 * limits.relief_pressure_pa:
             reasons.append("relief valve reached")
         if np.nanmax(pos[sl]) >= limits.stroke_m - 1e-3:
@@ -104,6 +116,7 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
             "duty_rms": float(np.sqrt(np.mean(d**2))),
             "duty_peak": float(np.max(np.abs(d))),
             "time_saturated_s": t_sat,
+            "min_transit_s": transit,
             "peak_pressure_pa": float(np.nanmax(p_a[sl])),
             "energy_j": float(np.sum(np.maximum(power[start + 1:stop], 0.0)) * ts_s),
             "limited": limited,

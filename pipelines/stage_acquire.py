@@ -22,7 +22,7 @@ from workbench.pipelines.campaign import AcquirePlan
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.provenance import code_version, environment
 from workbench.pipelines.rigio import recording_table, table_to_recording, units_of, write_recording
-from workbench.rig import RigParams, SimulatedRig, prbs
+from workbench.rig import RigParams
 from workbench.rig.base import Rig
 
 log = logging.getLogger(__name__)
@@ -74,6 +74,8 @@ def _replay_source(ref: str):
 def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tuple[Rig, dict]:
     """Open the rig named by ``rig_ref``; returns the rig and what identifies it for the cache."""
     if rig_ref == "sim":
+        from workbench.rig import SimulatedRig
+
         return SimulatedRig(params, seed=seed, noise=noise), {"rig": "sim", "rig_params": params.digest()}
     if rig_ref.startswith("tcp://"):
         from workbench.rig.net import NetworkRig
@@ -102,6 +104,8 @@ def experiment_params(plan: AcquirePlan, stiffness_n_per_m: float) -> dict:
 
 
 def excitation(plan: AcquirePlan, ts_s: float, duty_limits: tuple[float, float]) -> np.ndarray:
+    from workbench.rig import prbs
+
     p = plan.prbs
     return prbs(n_bits=p.n_bits, amplitude=p.amplitude, bit_period_s=p.bit_period_s,
                 n_periods=p.n_periods, offset=p.offset, ts_s=ts_s, limits=duty_limits)

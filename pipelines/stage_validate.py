@@ -34,7 +34,6 @@ BASELINES = ("paper", "pid75", "pid30")
 def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float,
                          duty_limits: tuple[float, float]) -> dict:
     """name -> zero-argument factory of a fresh controller (each run starts from clean states)."""
-    from workbench.design import controller_from_dict, paper_controller
     from workbench.design.pid import PidController
 
     unknown = set(baselines) - set(BASELINES)
@@ -58,7 +57,64 @@ def _envelope_models(design_version):
     from workbench.design import Spec
 
     spec = Spec.from_dict(design_version.json["spec"])
-    return spec.tracking_lower_tf(), spec.tracking_upper_tf()
+    if spec.tracking is None:
+        return None, None
+    return spec.tracking.tl(), spec.tracking.tu()
+
+
+def controller_from_dict(d: dict, *, duty_limits: tuple[float, float]):
+    """The QFT controller of a ``controller.json`` (its discrete G and F) with anti-windup."""
+    from workbench.design import QftController, filter_from_dict
+
+    g = filter_from_dict(d["G"]["discrete"])
+    f = filter_from_dict(d["F"]["discrete"]) if "F" in d else None
+    return QftController(g, f, duty_limits=duty_limits, anti_windup=True)
+
+
+def paper_controller(ts_s: float, *, duty_limits: tuple[float, float]):
+    """The published G (Eq. 8) and F (Eq. 9), acting on newtons, Tustin at ``ts_s``."""
+    from workbench.design import QftController, discretise
+    from workbench.design.paper import paper_f, paper_g
+
+    return QftController(discretise(paper_g(), ts_s), discretise(paper_f(), ts_s), duty_limits=duty_limits)
+
+
+#: The force limit of a validation run: this much above the largest set-point (the specimen's limit).
+FORCE_LIMIT_FACTOR = 1.25
+FORCE_LIMIT_MARGIN_N = 500.0
+
+
+def scenario_limits(sc: Scenario, params) -> dict[str, float]:
+    """The rig's hardware limits, with the force limited to 1.25 x the largest set-point + 500 N."""
+    limits = safety_limits(params)
+    top = max(max(sc.levels_n), sc.preload_n)
+    limits["force_max_n"] = min(limits["force_max_n"], FORCE_LIMIT_FACTOR * top + FORCE_LIMIT_MARGIN_N)
+    return limits
+
+
+def min_transit_time_s(params, r_from_n: float, r_to_n: float, max_time_s: float) -> float:
+    """The shortest time in which the rig can move the contact force from ``r_from_n`` to ``r_to_n``:
+    full duty (towards the target) from rest at ``r_from_n``, noise off. ``inf`` if it cannot
+    within ``max_time_s`` (the physical slew limit that a step is judged against)."""
+    from workbench.rig import SimulatedRig
+
+    rig = SimulatedRig(params, noise=False)
+    rig.start(r_from_n)
+    duty = params.duty_max if r_to_n > r_from_n else params.duty_min
+    n = int(np.ceil(max_time_s / params.ts_s))
+    rec = rig.run_open_loop(np.full(n, duty))
+    f = np.asarray(rec["force_n"])
+    reached = np.nonzero(f >= r_to_n)[0] if r_to_n > r_from_n else np.nonzero(f <= r_to_n)[0]
+    return float(reached[0] * params.ts_s) if len(reached) else float("inf")
+
+
+def _settling_time(design_version) -> float:
+    from workbench.design import Spec
+    from workbench.pipelines.metrics import DEFAULT_SETTLE_S
+
+    spec = Spec.from_dict(design_version.json["spec"])
+    st = getattr(spec.tracking, "settling_time_s", None) if spec.tracking is not None else None
+    return float(st) if st else DEFAULT_SETTLE_S
 
 
 def scenarios_params(scenarios: tuple[Scenario, ...]) -> list[dict]:
@@ -87,6 +143,7 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
     limits = Limits(duty_min=base_params.duty_min, duty_max=base_params.duty_max,
                     relief_pressure_pa=base_params.relief_pressure_pa, stroke_m=base_params.stroke_m)
     tl, tu = _envelope_models(design_version)
+    settle_s = _settling_time(design_version)
     factories = controller_factories(design_version, tuple(options.baselines), ts_s,
                                      (base_params.duty_min, base_params.duty_max))
     rows: list[dict] = []
@@ -102,12 +159,13 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
             for sc in scenarios:
                 rig_params = dataclasses.replace(base_params, stiffness_n_per_m=sc.stiffness_n_per_m)
                 r, steps = sc.setpoint(ts_s)
+                transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
                 runs[sc.name] = {}
                 for name, make in factories.items():
                     rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
                     with (progress_factory or _no_progress)(f"validate {sc.name} {name}") as cb:
                         rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
-                                              supervisor=safety_limits(rig_params), progress=cb)
+                                              supervisor=scenario_limits(sc, rig_params), progress=cb)
                     rig.close()
                     done += 1
                     runs[sc.name][name] = rec
@@ -118,7 +176,8 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
                     base = {"scenario": sc.name, "controller": name, "kind": sc.kind,
                             "stiffness_n_per_m": sc.stiffness_n_per_m}
                     rows.extend(step_rows(rec, steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
-                                          envelope_check=sc.envelope_check, base=base))
+                                          envelope_check=sc.envelope_check, base=base,
+                                          min_transit_s=transit, settle_s=settle_s))
                     log.info("validate %s %s (%d/%d)%s", sc.name, name, done, n_total,
                              f" ABORTED {rec.aborted}" if rec.aborted else "")
         metrics = pd.DataFrame(rows)
@@ -141,9 +200,11 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
             "wall_time_s": time.perf_counter() - t0,
             "environment": environment(),
             "notes": [
-                "Steps flagged 'limited' are those where the duty saturated for more than 2 % of the step "
-                "window, or the relief valve or the end of the stroke was reached: the actuator cannot follow "
-                "them linearly, so they are reported with the binding limit and not counted as failures.",
+                "Steps flagged 'limited' are those the actuator cannot physically complete within the step: "
+                "the fastest transit (full duty from rest, on the simulated rig with the noise off) plus the "
+                "spec's settling time exceeds the step's duration (slew limit), or the relief "
+                "valve or the end of the stroke was reached. They are reported with the binding limit and "
+                "not counted as failures; steps whose duty saturates only during part of the transit count.",
                 "The envelope check compares the load-cell force with the step responses of Tl and Tu "
                 "scaled to each step, within 2 % of the step; the same 5-sample centred moving average is "
                 "applied to the force and to both bounds (which keeps the check necessary for the true "

@@ -1,10 +1,17 @@
 """The hybrid actuator: physics model, simulated rig, excitation signals, small-signal models.
 
 Public names: :class:`RigParams` (all parameters), :class:`SimulatedRig` (implements :class:`Rig`),
-:func:`simulate_batch`, :func:`operating_point`, the signals (:func:`prbs`, :func:`ladder`, ...)
-and the small-signal models (:func:`p2_from_params`, :func:`linearize`), plus everything of
-:mod:`workbench.rig.base`.
+:func:`simulate_batch`, :func:`operating_point`, the signals (:func:`prbs`, :func:`ladder`, ...),
+the small-signal models (:func:`p2_from_params`, :func:`linearize`), the other rigs
+(:class:`LinearRig`, :class:`ReplayRig`, :class:`ValveRig`; the network rig is
+:mod:`workbench.rig.net`), the :class:`SafetySupervisor` and the runners
+(:func:`run_open_loop`, :func:`run_closed_loop`), plus everything of :mod:`workbench.rig.base`.
+
+Submodules load on first use (PEP 562), so ``from workbench.rig import RigParams`` does not pay
+for compiling or loading the numba kernels; a cached ``workbench run`` stays fast.
 """
+
+from importlib import import_module
 
 from workbench.rig.base import (
     CHANNEL_UNITS,
@@ -16,23 +23,33 @@ from workbench.rig.base import (
     SafetyAbort,
     Sample,
 )
-from workbench.rig.linear import LinearRig
-from workbench.rig.linearize import LinearModel, linearize, p2_from_params, p2_tf, sliding_params
-from workbench.rig.loop import run_closed_loop, run_open_loop
-from workbench.rig.params import DEFAULT_TOML_PATH, PARAM_GROUPS, RigParams
-from workbench.rig.replay import ReplayRig
-from workbench.rig.safety import SafetyLimits, SafetySupervisor
-from workbench.rig.signals import PrbsInfo, SignalError, chirp, ladder, prbs, prbs_info, saw, sine, step
-from workbench.rig.sim import OperatingPoint, SimulatedRig, measure_force, operating_point, simulate_batch
-from workbench.rig.valve import CylinderLoad, ValveParams, ValveRig, valve_equilibrium
 
-__all__ = [
-    "CHANNEL_UNITS", "Controller", "Recording", "Rig", "RigError", "RigParamError", "SafetyAbort", "Sample",
-    "LinearModel", "linearize", "p2_from_params", "p2_tf", "sliding_params",
-    "DEFAULT_TOML_PATH", "PARAM_GROUPS", "RigParams",
-    "PrbsInfo", "SignalError", "chirp", "ladder", "prbs", "prbs_info", "saw", "sine", "step",
-    "OperatingPoint", "SimulatedRig", "measure_force", "operating_point", "simulate_batch",
-    "LinearRig", "SafetyLimits", "SafetySupervisor", "run_closed_loop", "run_open_loop", "ReplayRig",
-    "CylinderLoad", "ValveParams", "ValveRig", "valve_equilibrium",
-]
-# The network rig (workbench.rig.net: NetworkRig, serve, ServerThread) is imported on demand.
+_LAZY = {
+    "workbench.rig.linear": ("LinearRig",),
+    "workbench.rig.linearize": ("LinearModel", "linearize", "p2_from_params", "p2_tf", "sliding_params"),
+    "workbench.rig.loop": ("run_closed_loop", "run_open_loop"),
+    "workbench.rig.params": ("DEFAULT_TOML_PATH", "PARAM_GROUPS", "RigParams"),
+    "workbench.rig.replay": ("ReplayRig",),
+    "workbench.rig.safety": ("SafetyLimits", "SafetySupervisor"),
+    "workbench.rig.signals": ("PrbsInfo", "SignalError", "chirp", "ladder", "prbs", "prbs_info", "saw", "sine",
+                              "step"),
+    "workbench.rig.sim": ("OperatingPoint", "SimulatedRig", "measure_force", "operating_point", "simulate_batch"),
+    "workbench.rig.valve": ("CylinderLoad", "ValveParams", "ValveRig", "valve_equilibrium"),
+}
+_WHERE = {name: module for module, names in _LAZY.items() for name in names}
+
+__all__ = ["CHANNEL_UNITS", "Controller", "Recording", "Rig", "RigError", "RigParamError", "SafetyAbort", "Sample",
+           *_WHERE]
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'workbench.rig' has no attribute {name!r}")
+    value = getattr(import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(__all__)

@@ -54,10 +54,16 @@ def test_overshoot_fails_the_spec_and_saturation_is_flagged_not_failed():
 
     duty = np.full(len(y), 0.5)
     duty[n_lead + 1:n_lead + 60] = 1.0  # at the limit for 0.59 s of a 4 s window
-    (row,) = step_rows(_recording(y, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS)
-    assert row["limited"] and "duty saturated" in row["limit_reason"]
-    assert not row["passed"] and row["fail_reason"] == ""
+    # saturating during part of a transit that could be completed: still counted (and still failing)
+    (row,) = step_rows(_recording(y, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS,
+                       min_transit_s=[0.5], settle_s=1.5)
+    assert not row["limited"] and not row["passed"] and "overshoot" in row["fail_reason"]
     assert math.isclose(row["time_saturated_s"], 59 * TS)
+    # a step that even full duty cannot complete with the settling allowance: reported, not failed
+    (row,) = step_rows(_recording(y, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS,
+                       min_transit_s=[3.0], settle_s=1.5)
+    assert row["limited"] and "slew-limited" in row["limit_reason"]
+    assert not row["passed"] and row["fail_reason"] == ""
 
 
 def test_envelope_check_detects_a_response_outside():

@@ -1,0 +1,5 @@
+"""``python -m workbench.pipelines`` is the ``workbench`` command."""
+
+from workbench.pipelines.cli import main
+
+main()

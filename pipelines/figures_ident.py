@@ -1,0 +1,101 @@
+"""Identification figures (matplotlib, Agg backend): functions take result objects, return a Figure.
+
+* :func:`plot_fit` — measured vs simulated output with the residual below (the paper's Fig. 10).
+* :func:`plot_frequency_responses` — FRF points of every experiment with their models, magnitude
+  and phase (the paper's Fig. 11).
+
+Nothing is written to disk here; the identify stage saves the figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from workbench.ident import FrfResult, ProcessModel  # noqa: E402
+
+
+def plot_fit(model: ProcessModel, u: np.ndarray, y: np.ndarray, *, record: int = 0, y_label: str = "force [N]",
+             title: str | None = None) -> Figure:
+    """Measured ``y`` and the model's simulation (initial state as fitted) with the residual.
+
+    ``u``/``y`` must be the record the model was fitted to (record ``record`` of a joint fit).
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    t = np.arange(y.size) * model.ts_s
+    y_hat = model.simulate(u, x0="fit" if model.initial == "estimate" else "zero", record=record)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6), gridspec_kw={"height_ratios": [3, 1]})
+    ax1.plot(t, y, lw=0.8, label="measured")
+    ax1.plot(t, y_hat, lw=0.8, label=f"{model.structure} simulation")
+    fit = 100 * (1 - np.linalg.norm(y - y_hat) / np.linalg.norm(y - y.mean()))
+    ax1.set_ylabel(y_label)
+    ax1.legend(loc="best")
+    ax1.set_title(title or f"{model.label or model.structure}: fit {fit:.1f} % (initial state {model.initial})")
+    ax1.grid(True, alpha=0.3)
+    ax2.plot(t, y - y_hat, lw=0.6, color="k")
+    ax2.set_ylabel("residual")
+    ax2.set_xlabel("time [s]")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_frequency_responses(models: Sequence[ProcessModel], frfs: Sequence[FrfResult | None], *,
+                             labels: Sequence[str] | None = None, discrete: bool = True,
+                             n_points: int = 400, min_snr_db: float = 20.0,
+                             max_omega_rad_s: float | None = None) -> Figure:
+    """Bode magnitude (dB) and phase (deg) of each experiment: FRF points and the model's line.
+
+    ``discrete=True`` draws the models' exact ZOH response (what the FRF estimates); False the
+    continuous ``P(jw)``. FRF lines with ``snr_db < min_snr_db`` (when their variance is known) or
+    above ``max_omega_rad_s`` are not drawn; a point's phase is unwrapped next to its model's
+    (model phase + angle(G_frf / G_model)), so noisy lines cannot throw the unwrapping off.
+    """
+    if len(models) != len(frfs):
+        raise ValueError(f"{len(models)} models but {len(frfs)} FRFs")
+    labels = list(labels) if labels is not None else [m.label or f"e{i}" for i, m in enumerate(models)]
+    fig, (axm, axp) = plt.subplots(2, 1, sharex=True, figsize=(8, 7))
+    w_all = [f.omega_rad_s for f in frfs if f is not None and f.omega_rad_s.size]
+    if w_all:
+        w_lo, w_hi = min(w.min() for w in w_all), max(w.max() for w in w_all)
+    else:
+        w_lo, w_hi = 1e-2 / max(m.t2_s for m in models), np.pi / min(m.ts_s for m in models)
+    w = np.geomspace(w_lo / 2, w_hi, n_points)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (m, f, lab) in enumerate(zip(models, frfs, labels, strict=True)):
+        c = colors[i % len(colors)]
+        if discrete:
+            wl = w[w < np.pi / m.ts_s]
+            g = m.frequency_response(wl, discrete=True)
+        else:
+            wl = w
+            g = m.frequency_response(wl)
+        axm.semilogx(wl, 20 * np.log10(np.abs(g)), color=c, lw=1.2, label=f"{lab} {m.structure}")
+        axp.semilogx(wl, np.degrees(np.unwrap(np.angle(g))), color=c, lw=1.2)
+        if f is not None and f.omega_rad_s.size:
+            keep = ~(np.isfinite(f.snr_db) & (f.snr_db < min_snr_db))
+            if max_omega_rad_s is not None:
+                keep &= f.omega_rad_s <= max_omega_rad_s
+            if discrete:
+                keep &= f.omega_rad_s < np.pi / m.ts_s
+            wf, gf = f.omega_rad_s[keep], f.g[keep]
+            gm = m.frequency_response(wf, discrete=discrete)
+            ph_model = np.interp(wf, wl, np.degrees(np.unwrap(np.angle(g))))
+            axm.semilogx(wf, 20 * np.log10(np.abs(gf)), ".", color=c, ms=2, alpha=0.6)
+            axp.semilogx(wf, ph_model + np.degrees(np.angle(gf / gm)), ".", color=c, ms=2, alpha=0.6)
+    axm.set_ylabel("magnitude [dB]")
+    axp.set_ylabel("phase [deg]")
+    axp.set_xlabel("frequency [rad/s]")
+    for ax in (axm, axp):
+        ax.grid(True, which="both", alpha=0.3)
+    axm.legend(loc="best", fontsize="small")
+    axm.set_title("frequency responses: FRF points and models")
+    fig.tight_layout()
+    return fig

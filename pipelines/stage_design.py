@@ -1,0 +1,208 @@
+"""The design stage: QFT controller G and prefilter F regenerated from a plant family.
+
+Templates of the family at the design frequencies, exact bounds on the Nichols chart, automatic
+loop shaping (least cost of feedback meeting every bound), the prefilter, the dense verification
+over the whole family, discretisation at Ts with anti-windup coefficients, and the same
+verification of the paper's published G and F for comparison. The family is an identify version's
+``family.json`` (its envelope box) or the seed paper's own family (``paper``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from workbench.pipelines.campaign import DesignOptions
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.html import figure_png
+from workbench.pipelines.provenance import code_version, environment
+from workbench.pipelines.stage_acquire import StageResult
+
+log = logging.getLogger(__name__)
+
+STAGE = "design"
+
+
+def load_family(store, ref: str):
+    """(family, description dict, input ids) for ``paper`` or an identify version."""
+    from workbench.design import p2_family
+    from workbench.design.paper import paper_family
+
+    if ref == "paper":
+        return paper_family(), {"source": "paper", "name": "the seed paper's Eq. (2)"}, []
+    vid = store.resolve(ref)
+    v = store.load(vid)
+    if v.info["stage"] != "identify" or "family" not in v.json:
+        raise PipelineError(f"{vid} is a {v.info['stage']} version without a family.json; design takes an "
+                            "identify version or 'paper'")
+    fam = v.json["family"]
+    env = fam["envelope"]
+    nom = fam["nominal_params"]
+    family = p2_family(tuple(env["k"]), tuple(env["t1_s"]), tuple(env["t2_s"]),
+                       nominal={"k": nom["k"], "t1": nom["t1_s"], "t2": nom["t2_s"]}, name=f"identified_{vid}")
+    return family, {"source": vid, "envelope": env, "nominal": nom, "confidence": fam["confidence"]}, [vid]
+
+
+def load_spec(ref: str):
+    from workbench.design import Spec
+    from workbench.design.paper import paper_spec
+
+    if ref == "paper":
+        return paper_spec()
+    path = Path(ref)
+    if not path.is_file():
+        raise PipelineError(f"spec {ref!r}: no such file (use 'paper' or a spec TOML file)")
+    return Spec.from_toml(path)
+
+
+def paper_controllers():
+    from workbench.design.paper import paper_f, paper_g
+
+    return paper_g(), paper_f()
+
+
+def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
+    from workbench.design import FeedbackCost
+    from workbench.design.check import tf_coeffs
+
+    num, den = tf_coeffs(G)
+    return FeedbackCost(family, ts_s)(num, den)
+
+
+def design(store, family_ref: str, options: DesignOptions, *, force: bool = False) -> StageResult:
+    """Design G and F for the family; one store version with bounds, controller, analysis, figures."""
+    from workbench.design import bounds, check, controller_dict, loopshape, prefilter, templates
+    from workbench.pipelines.figures_design import closed_loop_envelopes, nichols_bounds, step_envelope
+
+    family, fam_info, inputs = load_family(store, family_ref)
+    spec = load_spec(options.spec)
+    params = {"family": fam_info.get("source"), "spec": spec.to_dict(), "structure": options.structure,
+              "seed": options.seed}
+    cv = code_version(STAGE)
+    if not force:
+        hit = store.find_cached(STAGE, params, inputs, cv)
+        if hit:
+            return StageResult(STAGE, hit, True)
+    t0 = time.perf_counter()
+    timings = {}
+    tic = time.perf_counter()
+    tpl = templates(family, spec.omegas_rad_s)
+    timings["templates_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    bnd = bounds(tpl, spec)
+    timings["bounds_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed)
+    timings["loopshape_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    pf = prefilter(family, shaped.G, spec, seed=options.seed)
+    timings["prefilter_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    report = check(family, shaped.G, pf.F, spec)
+    g_paper, f_paper = paper_controllers()
+    report_paper = check(family, g_paper, f_paper, spec)
+    timings["check_s"] = time.perf_counter() - tic
+    cost, hf = shaped.cost, shaped.hf_gain
+    cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
+    comparison = pd.DataFrame([
+        {"controller": "designed", "passed": report.passed, "n_failed": len(report.failed()),
+         "noise_rms_gain_duty_per_n": cost, "hf_gain_duty_per_n": hf},
+        {"controller": "paper Eq. (8)/(9)", "passed": report_paper.passed, "n_failed": len(report_paper.failed()),
+         "noise_rms_gain_duty_per_n": cost_paper, "hf_gain_duty_per_n": hf_paper},
+    ])
+    ctrl = controller_dict(shaped.G, pf.F, spec.ts_s, structure_params={
+        "G": shaped.structure_params(), "F": pf.structure_params()})
+    with store.draft(STAGE, params, inputs, cv) as d:
+        d.write_table("bounds", bnd.to_frame(), units={"omega_rad_s": "rad/s", "phase_deg": "deg",
+                                                       "lo_db": "dB", "hi_db": "dB"})
+        d.write_table("nominal", bnd.nominal_frame(), units={})
+        d.write_table("templates", tpl.to_frame(), units={"omega_rad_s": "rad/s", "phase_deg": "deg",
+                                                          "mag_db": "dB"})
+        d.write_table("analysis", report.per_frequency, units={"omega_rad_s": "rad/s"})
+        d.write_table("check", report.to_frame().astype({"params": str}), units={})
+        d.write_table("check_paper", report_paper.to_frame().astype({"params": str}), units={})
+        d.write_table("comparison", comparison, units={"noise_rms_gain_duty_per_n": "duty/N",
+                                                       "hf_gain_duty_per_n": "duty/N"})
+        d.write_json("controller", ctrl)
+        d.write_json("spec", spec.to_dict())
+        d.write_json("check", report.to_dict())
+        d.write_json("check_paper", report_paper.to_dict())
+        figures = {}
+        for name, fig, caption in (
+            ("fig_nichols.png", nichols_bounds(bnd, G=shaped.G, family=family),
+             "Bounds of every design frequency and the shaped nominal loop on the Nichols chart (the paper's Fig. 15)"),
+            ("fig_closed_loop.png", closed_loop_envelopes(report, with_prefilter=False),
+             "Closed-loop magnitude envelope over the family without the prefilter, against Tu/Tl (Fig. 13)"),
+            ("fig_closed_loop_prefilter.png", closed_loop_envelopes(report, with_prefilter=True),
+             "Closed-loop magnitude envelope with the prefilter, against Tu/Tl (Fig. 14)"),
+            ("fig_step_envelope.png", step_envelope(report),
+             "Step responses of F T over the family inside the Tl/Tu envelope (Fig. 12)"),
+            ("fig_nichols_paper.png", nichols_bounds(bnd, G=g_paper, family=family),
+             "The same bounds with the paper's published G (Eq. 8)"),
+        ):
+            d.write_bytes(name, figure_png(fig))
+            figures[name] = caption
+        d.manifest.update({
+            "family": fam_info,
+            "structure": options.structure,
+            "passed": report.passed,
+            "failed_specs": [r.spec for r in report.failed()],
+            "paper_failed_specs": [r.spec for r in report_paper.failed()],
+            "cost": {"designed": [cost, hf], "paper": [cost_paper, hf_paper]},
+            "loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s, "rounds": shaped.rounds},
+            "timings_s": timings,
+            "figures": figures,
+            "report_tables": ["comparison", "check", "check_paper"],
+            "notes": _notes(report, report_paper),
+            "wall_time_s": time.perf_counter() - t0,
+            "environment": environment(),
+        })
+        if not report.passed:
+            log.warning("design %s: the check failed for %s", d.id, ", ".join(r.spec for r in report.failed()))
+    return StageResult(STAGE, d.id, False, label="" if report.passed else
+                       "check failed: " + ", ".join(r.spec for r in report.failed()))
+
+
+def _notes(report, report_paper) -> list[str]:
+    notes = [f"Designed controller: dense check over {report.n_plants} plants and {report.n_omega} frequencies "
+             f"{'passed' if report.passed else 'FAILED'}."]
+    failed = report_paper.failed()
+    if failed:
+        notes.append("The paper's published G and F, checked the same way over this family, fail: " +
+                     "; ".join(f"{r.spec} ({r.value:.3g} against {r.limit:.3g} {r.unit})" for r in failed) + ".")
+    else:
+        notes.append("The paper's published G and F pass the same check over this family.")
+    return notes
+
+
+def check_command(store, *, family: str, controller: str, spec: str, n_omega: int):
+    """``workbench design check``: any family with any controller (``paper`` for the published one)."""
+    from workbench.design import check
+
+    fam, _info, _ = load_family(store, family)
+    sp = load_spec(spec)
+    if controller == "paper":
+        G, F = paper_controllers()
+    else:
+        vid = store.resolve(controller)
+        v = store.load(vid)
+        if "controller" not in v.json:
+            raise PipelineError(f"{vid} has no controller.json (a {v.info['stage']} version)")
+        G, F = controller_tfs(v.json["controller"])
+    return check(fam, G, F, sp, n_omega=n_omega)
+
+
+def controller_tfs(d: dict):
+    import control
+
+    G = control.tf(d["G"]["continuous"]["num"], d["G"]["continuous"]["den"])
+    F = control.tf(d["F"]["continuous"]["num"], d["F"]["continuous"]["den"]) if "F" in d else None
+    return G, F
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, indent=1, default=str)

@@ -1,0 +1,220 @@
+"""The identify stage: a process model with uncertainty per experiment, and the plant family.
+
+For each acquisition: the P2 model (output-error fit with estimated initial state), its
+nonparametric frequency response at the PRBS harmonics and the consistency of the two; then a joint
+fit over all experiments, the chi-square test of whether they differ, and the family (envelope box
+in K, T1, T2 at the stated confidence, nominal plant, sample set) that the design stage uses.
+Writes ``models.parquet``, ``frf.parquet``, ``family.json``, ``paper.parquet`` (the comparison with
+the seed paper's ranges, in its units) and the figures (the paper's Figs. 10 and 11).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench.design import paper
+from workbench.pipelines.campaign import IdentifyOptions
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.html import figure_png
+from workbench.pipelines.provenance import code_version, environment
+from workbench.pipelines.stage_acquire import StageResult
+
+log = logging.getLogger(__name__)
+
+STAGE = "identify"
+STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
+
+
+def _experiment(store, ref: str):
+    """(id, label, stiffness, u, y, ts_s, period_samples) of one acquisition version."""
+    from workbench.ident import align_rig_convention
+
+    vid = store.resolve(ref)
+    v = store.load(vid)
+    if v.info["stage"] != "acquire":
+        raise PipelineError(f"{vid} is a {v.info['stage']} version; identify takes acquisitions")
+    if v.info["status"] != "complete":
+        raise PipelineError(f"{vid} is {v.info['status']} ({v.info.get('reason', '')}); identify only complete "
+                            "experiments")
+    m = v.manifest
+    samples = v.tables["samples"]
+    u, y = align_rig_convention(samples["duty"].to_numpy(), samples["force_n"].to_numpy())
+    ts_s = float(m["ts_s"])
+    prbs = m["experiment"]["prbs"]
+    period = int(round((2 ** prbs["n_bits"] - 1) * prbs["bit_period_s"] / ts_s))
+    return vid, m["label"], float(m["experiment"]["stiffness_n_per_m"]), u, y, ts_s, period
+
+
+def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
+    """The identified K1, Tp1, Tp2 in the paper's units next to the paper's ranges (section 4.1)."""
+    k_lo, k_hi = paper.PAPER_K1_RANGE
+    t1_lo, t1_hi = paper.PAPER_TP1_RANGE_S
+    t2_lo, t2_hi = paper.PAPER_TP2_RANGE_S
+    rows = []
+    for _, r in models_df.iterrows():
+        k1 = float(paper.plant_gain_si_to_paper(r["k"]))
+        rows.append({
+            "label": r["label"], "stiffness_kN_per_m": r["stiffness_n_per_m"] / 1e3,
+            "K1_paper_units": k1, "K1_std": float(paper.plant_gain_si_to_paper(r["k_std"])),
+            "K1_in_paper_range": bool(k_lo <= k1 <= k_hi),
+            "Tp1_s": r["t1_s"], "Tp1_std": r["t1_s_std"], "Tp1_in_paper_range": bool(t1_lo <= r["t1_s"] <= t1_hi),
+            "Tp2_s": r["t2_s"], "Tp2_std": r["t2_s_std"], "Tp2_in_paper_range": bool(t2_lo <= r["t2_s"] <= t2_hi),
+            "fit_percent": r["fit_percent"],
+        })
+    return pd.DataFrame(rows)
+
+
+def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
+    """Identify every acquisition of ``acq_refs`` and build the family; one store version."""
+    from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs
+    from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
+
+    ids = [store.resolve(r) for r in acq_refs]
+    if len(set(ids)) != len(ids):
+        raise PipelineError(f"an acquisition is listed twice: {ids}")
+    params = {"structure": options.structure, "confidence": options.confidence}
+    cv = code_version(STAGE)
+    if not force:
+        hit = store.find_cached(STAGE, params, ids, cv)
+        if hit:
+            return StageResult(STAGE, hit, True)
+    t0 = time.perf_counter()
+    exps = [_experiment(store, i) for i in ids]
+    exps.sort(key=lambda e: e[2])  # by stiffness
+    models, frfs, extra, consistency = [], [], [], []
+    for vid, label, k, u, y, ts_s, period in exps:
+        m = fit_p2(u, y, ts_s, structure="P2", label=label)
+        f = frf_prbs(u, y, ts_s, period, discard_periods=1, label=label)
+        c = check_consistency(m, f)
+        models.append(m)
+        frfs.append(f)
+        consistency.append({"label": label, "acquisition": vid, **_consistency_row(c)})
+        if options.structure != "P2":
+            extra.append(fit_p2(u, y, ts_s, structure=options.structure, label=label))
+        log.info("identify %s: K %.0f N/duty, T1 %.3f s, T2 %.2f s, fit %.1f %%", label, m.k, m.t1_s, m.t2_s,
+                 m.fit_percent)
+    family = Family.from_models(models, labels=[e[1] for e in exps], stiffness_n_per_m=[e[2] for e in exps],
+                                frfs=frfs, confidence=options.confidence, std_kind="robust")
+    joint = fit_joint([(e[3], e[4]) for e in exps], exps[0][5], structure="P2", label="joint") if len(exps) > 1 \
+        else None
+    models_df = family.models_table()
+    models_df["acquisition"] = [e[0] for e in exps]
+    ptable = paper_table(models_df)
+    fam = family.to_dict()
+    fam["acquisitions"] = [e[0] for e in exps]
+    with store.draft(STAGE, params, ids, cv) as d:
+        d.write_table("models", models_df, units={"stiffness_n_per_m": "N/m", "k": "N/duty", "k_std": "N/duty",
+                                                  "t1_s": "s", "t1_s_std": "s", "t2_s": "s", "t2_s_std": "s",
+                                                  "td_s": "s", "tz_s": "s", "t_sum_s": "s", "t_prod_s2": "s^2",
+                                                  "fit_percent": "%", "noise_std": "N", "ts_s": "s"})
+        d.write_table("frf", family.frf_table(), units={"omega_rad_s": "rad/s", "mag_db": "dB", "phase_deg": "deg",
+                                                        "stiffness_n_per_m": "N/m"})
+        d.write_table("paper", ptable, units={"stiffness_kN_per_m": "kN/m", "K1_paper_units": "daN/duty",
+                                              "Tp1_s": "s", "Tp2_s": "s", "fit_percent": "%"})
+        d.write_table("consistency", pd.DataFrame(consistency), units={})
+        if extra:
+            d.write_table("structure_" + options.structure, _models_df(extra), units={})
+        d.write_json("family", fam)
+        figures = {}
+        for (vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
+            name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
+            d.write_bytes(name, figure_png(plot_fit(m, u, y, title=f"{label}: measured and simulated force "
+                                                                   f"(P2, fit {m.fit_percent:.1f} %)")))
+            figures[name] = f"Identification at {label}: measured against simulated force (the paper's Fig. 10)"
+        d.write_bytes("fig_frf.png", figure_png(plot_frequency_responses(models, frfs,
+                                                                         labels=[e[1] for e in exps])))
+        figures["fig_frf.png"] = "Frequency responses of every experiment with its model (the paper's Fig. 11)"
+        d.manifest.update({
+            "acquisitions": ids,
+            "envelope": fam["envelope"],
+            "nominal_params": fam["nominal_params"],
+            "merge": fam["merge"],
+            "joint": None if joint is None else joint.to_dict(),
+            "figures": figures,
+            "report_tables": ["paper", "models", "consistency"],
+            "notes": _notes(models, fam),
+            "wall_time_s": time.perf_counter() - t0,
+            "environment": environment(),
+        })
+    return StageResult(STAGE, d.id, False)
+
+
+def _consistency_row(c) -> dict:
+    out = {}
+    for key in ("verdict", "n_lines", "n_exceed", "expected_exceed", "p_value", "variance_source"):
+        v = getattr(c, key)
+        out[key] = v if isinstance(v, str | bool | int) else float(v)
+    out["median_relative_error"] = float(np.median(np.abs(c.relative_error))) if c.n_lines else float("nan")
+    return out
+
+
+def _models_df(models) -> pd.DataFrame:
+    return pd.DataFrame([{"label": m.label, "structure": m.structure, "k": m.k, "t1_s": m.t1_s, "t2_s": m.t2_s,
+                          "td_s": m.td_s, "tz_s": m.tz_s, "zeta": m.zeta, "wn_rad_s": m.wn_rad_s,
+                          "fit_percent": m.fit_percent, "aic": m.aic, "bic": m.bic,
+                          "warnings": "; ".join(m.warnings)} for m in models])
+
+
+def _notes(models, fam) -> list[str]:
+    notes = []
+    for m in models:
+        for w in m.warnings:
+            notes.append(f"{m.label}: {w}")
+    merge = fam.get("merge")
+    if merge:
+        notes.append(f"Chi-square test of whether the experiments differ: chi2 = {merge['chi2']:.1f} with "
+                     f"{merge['dof']} dof, p = {merge['p_value']:.3g}: {merge['verdict']}.")
+    return notes
+
+
+def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_col: str,
+                    options: IdentifyOptions, force: bool = False) -> StageResult:
+    """Identify an external record (CSV, .dat, .mat) through the same fitting code.
+
+    Every structure of :data:`STRUCTURES` is fitted and compared by AIC; the requested one is the
+    headline model.
+    """
+    from workbench.ident import fit_p2, select_structure
+    from workbench.pipelines.records import read_record
+
+    path = Path(path)
+    cols = tuple(int(c) if str(c).isdigit() else c for c in (input_col, output_col))
+    rec = read_record(path, input_col=cols[0], output_col=cols[1], ts_s=ts_s)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    params = {"file_sha256": digest, "file_name": path.name, "input_col": str(input_col),
+              "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure}
+    cv = code_version(STAGE)
+    if not force:
+        hit = store.find_cached(STAGE, params, [], cv)
+        if hit:
+            return StageResult(STAGE, hit, True, label=path.name)
+    u, y = np.asarray(rec.u, dtype=float), np.asarray(rec.y, dtype=float)
+    fits = []
+    for s in STRUCTURES:
+        try:
+            fits.append(fit_p2(u, y, ts_s, structure=s, label=s))
+        except Exception as exc:  # noqa: BLE001 - a structure that does not fit is reported, not fatal
+            log.warning("%s: %s does not fit: %s", path.name, s, exc)
+    if not fits:
+        raise PipelineError(f"{path}: no structure could be fitted")
+    best = select_structure(fits, "aic")
+    head = next((m for m in fits if m.structure == options.structure), best)
+    table = _models_df(fits)
+    table["preferred_by_aic"] = table["structure"] == best.structure
+    with store.draft(STAGE, params, [], cv) as d:
+        d.write_table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s",
+                                              "fit_percent": "%"})
+        d.write_json("model", head.to_dict())
+        from workbench.pipelines.figures_ident import plot_fit
+
+        d.write_bytes("fig_fit.png", figure_png(plot_fit(head, u, y, y_label=str(output_col))))
+        d.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
+                           "figures": {"fig_fit.png": f"{path.name}: measured against simulated ({head.structure})"},
+                           "report_tables": ["models"], "notes": list(head.warnings)})
+    return StageResult(STAGE, d.id, False, label=f"{path.name}: {head.structure} (AIC prefers {best.structure})")
