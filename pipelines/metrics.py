@@ -62,8 +62,9 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
     step's start to its target at all (full duty from rest, see
     ``workbench.pipelines.stage_validate.min_transit_time_s``). A step whose window is shorter than
     that transit plus the spec's settling time ``settle_s`` cannot physically be completed within
-    its duration: it is slew-limited, its metrics are reported with the reason, and it is not
-    counted as a failure. A step whose duty saturates only for part of the transit is counted.
+    its duration; if the response indeed did not settle, the step is slew-limited: its metrics are
+    reported with the reason and it is not counted as a failure. A step that settled, or whose duty
+    saturated only for part of the transit, is counted.
     """
     force = np.asarray(rec["force_n"], dtype=float)
     duty = np.asarray(rec["duty"], dtype=float)
@@ -91,7 +92,9 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
         window_s = (stop - start) * ts_s
         transit = float("nan") if min_transit_s is None else float(min_transit_s[i])
         reasons = []
-        if transit + settle_s > window_s:
+        # excused only when the physics forbids completing the step and the response indeed did not
+        # settle within the window; a step that settled is always counted (and must pass)
+        if transit + settle_s > window_s and not m.settling_time_s < window_s:
             reasons.append(f"slew-limited: full duty needs {transit:.2f} s to get there, + {settle_s:g} s to "
                            f"settle > the {window_s:.1f} s step")
         if np.nanmax(np.maximum(p_a[sl], p_b[sl])) >= 0.97 * limits.relief_pressure_pa:

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
 from workbench.design import paper
 from workbench.pipelines.campaign import IdentifyOptions
 from workbench.pipelines.errors import PipelineError
@@ -88,7 +87,7 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
     exps = [_experiment(store, i) for i in ids]
     exps.sort(key=lambda e: e[2])  # by stiffness
     models, frfs, extra, consistency = [], [], [], []
-    for vid, label, k, u, y, ts_s, period in exps:
+    for vid, label, _k, u, y, ts_s, period in exps:
         m = fit_p2(u, y, ts_s, structure="P2", label=label)
         f = frf_prbs(u, y, ts_s, period, discard_periods=1, label=label)
         c = check_consistency(m, f)
@@ -122,7 +121,7 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
             d.write_table("structure_" + options.structure, _models_df(extra), units={})
         d.write_json("family", fam)
         figures = {}
-        for (vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
+        for (_vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
             name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
             d.write_bytes(name, figure_png(plot_fit(m, u, y, title=f"{label}: measured and simulated force "
                                                                    f"(P2, fit {m.fit_percent:.1f} %)")))

@@ -29,6 +29,11 @@ log = logging.getLogger(__name__)
 
 STAGE = "validate"
 BASELINES = ("paper", "pid75", "pid30")
+#: The paper's PIDs run with a first-order derivative filter (the paper does not give one; the raw
+#: difference turns the 2 N load-cell noise into PWM chatter) and conditional integration
+#: (back-calculation parks their slow integrators at -Kp e during a saturated transit, after which
+#: the force stays short for seconds; see rig/ENERGY.md).
+PID_DERIVATIVE_FILTER_S = 0.02
 
 
 def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float,
@@ -48,7 +53,8 @@ def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float
             out["paper"] = lambda: paper_controller(ts_s, duty_limits=duty_limits)
         else:
             out[name] = (lambda n=name: PidController.from_paper(n, ts_s, duty_limits=duty_limits,
-                                                                  derivative_filter_s=0.02))
+                                                                  derivative_filter_s=PID_DERIVATIVE_FILTER_S,
+                                                                  anti_windup="clamp"))
     return out
 
 
@@ -202,7 +208,8 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
             "notes": [
                 "Steps flagged 'limited' are those the actuator cannot physically complete within the step: "
                 "the fastest transit (full duty from rest, on the simulated rig with the noise off) plus the "
-                "spec's settling time exceeds the step's duration (slew limit), or the relief "
+                "spec's settling time exceeds the step's duration (slew limit) and the response did not settle, "
+                "or the relief "
                 "valve or the end of the stroke was reached. They are reported with the binding limit and "
                 "not counted as failures; steps whose duty saturates only during part of the transit count.",
                 "The envelope check compares the load-cell force with the step responses of Tl and Tu "

@@ -6,7 +6,6 @@ import math
 
 import control
 import numpy as np
-
 from workbench.pipelines.metrics import Limits, step_rows
 from workbench.rig.base import Recording
 
@@ -59,11 +58,19 @@ def test_overshoot_fails_the_spec_and_saturation_is_flagged_not_failed():
                        min_transit_s=[0.5], settle_s=1.5)
     assert not row["limited"] and not row["passed"] and "overshoot" in row["fail_reason"]
     assert math.isclose(row["time_saturated_s"], 59 * TS)
-    # a step that even full duty cannot complete with the settling allowance: reported, not failed
+    # the same (settled) response is counted even when the physics estimate says it is slow
     (row,) = step_rows(_recording(y, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS,
+                       min_transit_s=[3.0], settle_s=1.5)
+    assert not row["limited"]
+    # a ramp still short of the target at the end: excused only when full duty could not do better
+    ramp = np.concatenate([np.zeros(n_lead), 1000.0 * np.minimum(t / 5.0, 1.0)])
+    (row,) = step_rows(_recording(ramp, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS,
                        min_transit_s=[3.0], settle_s=1.5)
     assert row["limited"] and "slew-limited" in row["limit_reason"]
     assert not row["passed"] and row["fail_reason"] == ""
+    (row,) = step_rows(_recording(ramp, duty=duty), [(n_lead, 0.0, 1000.0)], ts_s=TS, limits=LIMITS,
+                       min_transit_s=[0.5], settle_s=1.5)
+    assert not row["limited"] and not row["passed"] and "steady-state error" in row["fail_reason"]
 
 
 def test_envelope_check_detects_a_response_outside():

@@ -1,0 +1,292 @@
+"""Verification of a design over the whole family: the final word on a QFT design.
+
+:func:`check` evaluates every spec on a dense log-spaced frequency grid over a dense sample of
+the family (not only at the design frequencies), checks closed-loop stability of every sampled
+plant from the roots of its characteristic polynomial, and simulates the step responses of F T
+over (a subset of) the family against the Tl/Tu step envelope. Each row reports the worst case
+and where it occurs (frequency, plant parameters).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+
+import control
+import numpy as np
+import pandas as pd
+from scipy import signal
+from workbench.design import timeresp
+from workbench.design.errors import SpecError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CheckRow:
+    """The worst case of one spec: ``value`` against ``limit`` (``unit``), ``margin`` =
+    limit - value for upper limits (> 0 is good), where it occurs, and whether it was checked."""
+
+    spec: str
+    passed: bool
+    value: float
+    limit: float
+    margin: float
+    unit: str
+    omega_rad_s: float | None = None
+    t_s: float | None = None
+    params: dict = field(default_factory=dict)
+    checked: bool = True
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Result of :func:`check`. ``passed``: every checked row passed. ``per_frequency``: worst
+    case per frequency over the family (the ``analysis.parquet`` table). ``curves``: arrays for
+    pictures (closed-loop magnitude envelopes, step envelopes)."""
+
+    passed: bool
+    rows: tuple[CheckRow, ...]
+    n_plants: int
+    n_omega: int
+    omega_range_rad_s: tuple[float, float]
+    per_frequency: pd.DataFrame = field(repr=False)
+    curves: dict = field(repr=False, default_factory=dict)
+
+    def row(self, spec: str) -> CheckRow:
+        for r in self.rows:
+            if r.spec == spec:
+                return r
+        raise KeyError(f"no row {spec!r}; rows: {[r.spec for r in self.rows]}")
+
+    def failed(self) -> list[CheckRow]:
+        return [r for r in self.rows if r.checked and not r.passed]
+
+    def to_dict(self) -> dict:
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return str(v)
+            return v
+        rows = [{k: clean(v) for k, v in asdict(r).items()} for r in self.rows]
+        return {"passed": self.passed, "n_plants": self.n_plants, "n_omega": self.n_omega,
+                "omega_range_rad_s": list(self.omega_range_rad_s), "rows": rows}
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    def to_frame(self) -> pd.DataFrame:
+        return pd.DataFrame([asdict(r) for r in self.rows])
+
+
+def tf_coeffs(sys: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of a SISO transfer function as 1-D arrays."""
+    return np.asarray(sys.num[0][0], dtype=float), np.asarray(sys.den[0][0], dtype=float)
+
+
+def _freq(sys: control.TransferFunction, w: np.ndarray) -> np.ndarray:
+    num, den = tf_coeffs(sys)
+    s = 1j * w
+    return np.polyval(num, s) / np.polyval(den, s)
+
+
+def _db(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return 20 * np.log10(np.abs(x))
+
+
+def _params_at(samples: dict, j: int) -> dict:
+    return {k: float(v[j]) for k, v in samples.items()}
+
+
+def closed_loop_poles_max_real(num_g, den_g, num_p: np.ndarray, den_p: np.ndarray) -> np.ndarray:
+    """Largest real part of the closed-loop poles for each plant (rows of num_p / den_p)."""
+    out = np.empty(num_p.shape[0])
+    for i in range(num_p.shape[0]):
+        char = np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i]))
+        char = np.trim_zeros(char, "f")
+        out[i] = np.max(np.real(np.roots(char))) if len(char) > 1 else -np.inf
+    return out
+
+
+def _upper_row(name, value_db, limit_db, w, samples, unit="dB") -> CheckRow:
+    """The worst case of value <= limit over (frequency, plant); both arrays (n_w, n)."""
+    limit_db = np.broadcast_to(limit_db, value_db.shape)
+    margin = limit_db - value_db
+    i, j = np.unravel_index(np.argmin(margin), margin.shape)
+    return CheckRow(spec=name, passed=bool(margin[i, j] >= 0), value=float(value_db[i, j]),
+                    limit=float(limit_db[i, j]), margin=float(margin[i, j]), unit=unit,
+                    omega_rad_s=float(w[i]), params=_params_at(samples, j))
+
+
+def check(family, G: control.TransferFunction, F: control.TransferFunction | None, spec, *,
+          n_omega: int = 600, omega_range_rad_s: tuple[float, float] | None = None, n_edge: int = 30,
+          n_interior: int = 100, n_step_plants: int = 60, step_tol: float = 0.01, tol_db: float = 0.0,
+          t_end_s: float | None = None, n_t: int = 1500, rng: np.random.Generator | None = None) -> CheckReport:
+    """Verify controller ``G`` (duty per N) and prefilter ``F`` (unit-free, or None) over ``family``.
+
+    Frequencies: ``n_omega`` log-spaced points over ``omega_range_rad_s`` (default: a decade
+    below the lowest design frequency to a decade above the highest one). Family:
+    ``family.samples(n_edge, n_interior, rng)``. Step responses of F T for ``n_step_plants``
+    plants (the box corners first) over ``t_end_s`` (default 3 x the slowest of the Tl
+    settling time and the spec settling time) must lie within the Tl/Tu step envelope widened by
+    ``step_tol`` (fraction of the step). With ``F`` None, tracking is checked in its
+    prefilter-free form (max |T| - min |T| over the family <= |Tu| - |Tl| dB). ``tol_db``
+    relaxes every frequency-domain limit by that many dB.
+    """
+    if n_omega < 50:
+        raise SpecError("n_omega", n_omega, "an integer >= 50 (>= 500 recommended)")
+    w_design = np.asarray(spec.omegas_rad_s)
+    lo, hi = omega_range_rad_s if omega_range_rad_s is not None else (w_design.min() / 10, w_design.max() * 10)
+    if omega_range_rad_s is None and hasattr(family, "omega_rad_s"):  # measured family: stay on its grid
+        lo, hi = max(lo, family.omega_rad_s[0]), min(hi, family.omega_rad_s[-1])
+    w = np.geomspace(lo, hi, n_omega)
+    samples = family.samples(n_edge=n_edge, n_interior=n_interior,
+                             rng=np.random.default_rng(1) if rng is None else rng)
+    n = len(next(iter(samples.values())))
+    P = family.response(w, samples)
+    Gw = _freq(G, w)
+    L = Gw[:, None] * P
+    S = 1.0 / (1.0 + L)
+    T = L * S
+    rows: list[CheckRow] = []
+    freq_cols: dict[str, np.ndarray] = {"omega_rad_s": w}
+    if spec.robust_stability_m is not None:
+        v = _db(T)
+        lim = np.full_like(v, 20 * math.log10(spec.robust_stability_m) + tol_db)
+        rows.append(_upper_row("robust_stability", v, lim, w, samples))
+        freq_cols["t_max_db"] = v.max(axis=1)
+        freq_cols["robust_stability_limit_db"] = lim[:, 0]
+    for name, fn in (("sensitivity", lambda: S), ("input_disturbance", lambda: P * S),
+                     ("control_effort", lambda: Gw[:, None] * S)):
+        weight = getattr(spec, name)
+        if weight is None:
+            continue
+        v = _db(fn())
+        lim = np.broadcast_to((_db(weight.mag(w)) + tol_db)[:, None], v.shape)
+        rows.append(_upper_row(name, v, lim, w, samples))
+        freq_cols[f"{name}_max_db"] = v.max(axis=1)
+        freq_cols[f"{name}_limit_db"] = lim[:, 0]
+    curves: dict = {"omega_rad_s": w, "t_db_max": _db(T).max(axis=1), "t_db_min": _db(T).min(axis=1)}
+    tr = spec.tracking
+    if tr is not None:
+        tu_db, tl_db = _db(tr.tu_mag(w)), _db(tr.tl_mag(w))
+        curves.update(tu_db=tu_db, tl_db=tl_db)
+        w_max = tr.omega_max_rad_s if tr.omega_max_rad_s is not None else w_design.max()
+        band = w <= w_max * (1 + 1e-12)
+        tdb = _db(T)
+        if F is None:
+            spread = tdb.max(axis=1) - tdb.min(axis=1)
+            delta = tu_db - tl_db + tol_db
+            marg = np.where(band, delta - spread, np.inf)
+            i = int(np.argmin(marg))
+            rows.append(CheckRow("tracking", bool(marg[i] >= 0), float(spread[i]), float(delta[i]),
+                                 float(marg[i]), "dB", omega_rad_s=float(w[i]),
+                                 note="prefilter-free form: max|T| - min|T| over the family"))
+        else:
+            ftdb = tdb + _db(_freq(F, w))[:, None]
+            curves.update(ft_db_max=ftdb.max(axis=1), ft_db_min=ftdb.min(axis=1))
+            m_up = (tu_db + tol_db)[:, None] - ftdb
+            m_lo = ftdb - (tl_db - tol_db)[:, None]
+            marg = np.where(band[:, None], np.minimum(m_up, m_lo), np.inf)
+            i, j = np.unravel_index(np.argmin(marg), marg.shape)
+            upper = m_up[i, j] <= m_lo[i, j]
+            rows.append(CheckRow("tracking", bool(marg[i, j] >= 0), float(ftdb[i, j]),
+                                 float(tu_db[i] if upper else tl_db[i]), float(marg[i, j]), "dB",
+                                 omega_rad_s=float(w[i]), params=_params_at(samples, j),
+                                 note="|F T| above |Tu|" if upper else "|F T| below |Tl|"))
+            freq_cols["ft_max_db"] = ftdb.max(axis=1)
+            freq_cols["ft_min_db"] = ftdb.min(axis=1)
+        freq_cols["tu_db"] = tu_db
+        freq_cols["tl_db"] = tl_db
+    # closed-loop stability of every sample
+    if family.has_tf:
+        num_g, den_g = tf_coeffs(G)
+        num_p, den_p = family.polys(samples)
+        re = closed_loop_poles_max_real(num_g, den_g, num_p, den_p)
+        j = int(np.argmax(re))
+        rows.append(CheckRow("closed_loop_stability", bool(re[j] < -1e-9), float(re[j]), 0.0, float(-re[j]),
+                             "1/s", params=_params_at(samples, j),
+                             note=f"{int(np.sum(re >= -1e-9))} of {n} sampled plants unstable"))
+    else:
+        re = np.full(n, np.nan)
+        rows.append(CheckRow("closed_loop_stability", False, float("nan"), 0.0, float("nan"), "1/s",
+                             checked=False, note="family has no transfer functions: poles not checked"))
+    # step responses of F T over the family
+    if tr is not None and F is not None and family.has_tf:
+        rows.extend(_step_rows(family, G, F, tr, samples, re, n_step_plants, step_tol, t_end_s, n_t, curves))
+    checked = [r for r in rows if r.checked]
+    report = CheckReport(passed=all(r.passed for r in checked), rows=tuple(rows), n_plants=n, n_omega=n_omega,
+                         omega_range_rad_s=(float(lo), float(hi)), per_frequency=pd.DataFrame(freq_cols),
+                         curves=curves)
+    log.info("check: %s (%d plants, %d frequencies)", "passed" if report.passed else "FAILED", n, n_omega)
+    return report
+
+
+def step_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
+    _, y = signal.step((num, den), T=t)
+    return y
+
+
+def _step_rows(family, G, F, tr, samples, re, n_step_plants, step_tol, t_end_s, n_t, curves) -> list[CheckRow]:
+    n = len(re)
+    n_corner = 2 ** len(family.param_names)
+    # the corners come first in the edge sampling only after np.unique; pick them explicitly
+    names = family.param_names
+    is_corner = np.ones(n, dtype=bool)
+    for k in names:
+        lo_k, hi_k = family.param_ranges[k]
+        is_corner &= np.isclose(samples[k], lo_k) | np.isclose(samples[k], hi_k)
+    order = np.concatenate([np.nonzero(is_corner)[0][:n_corner], np.nonzero(~is_corner)[0]])
+    if n_step_plants < len(order):
+        rest = order[n_corner:]
+        pick = rest[np.linspace(0, len(rest) - 1, max(0, n_step_plants - n_corner)).astype(int)]
+        order = np.concatenate([order[:n_corner], pick])
+    order = order[re[order] < -1e-9]
+    tl_s = timeresp.settling_time(np.linspace(0, 100, 20001),
+                                  step_response(tr.tl_num, tr.tl_den, np.linspace(0, 100, 20001)), 0, 1)
+    t_end = t_end_s if t_end_s is not None else 3 * max(tl_s, tr.settling_time_s or 0.0)
+    t = np.linspace(0, t_end, n_t)
+    y_l = step_response(tr.tl_num, tr.tl_den, t)
+    y_u = step_response(tr.tu_num, tr.tu_den, t)
+    num_g, den_g = tf_coeffs(G)
+    num_f, den_f = tf_coeffs(F)
+    num_p, den_p = family.polys(samples)
+    ys = []
+    worst = {"envelope": (-np.inf, None, None), "overshoot": (-np.inf, None, None),
+             "settling": (-np.inf, None, None), "sse": (-np.inf, None, None)}
+    for j in order:
+        num = np.polymul(num_f, np.polymul(num_g, num_p[j]))
+        den = np.polymul(den_f, np.polyadd(np.polymul(den_g, den_p[j]), np.polymul(num_g, num_p[j])))
+        y = step_response(num, den, t)
+        ys.append(y)
+        _, exc, t_w = timeresp.inside_envelope(t, y, y_l, y_u, 0.0)
+        m = timeresp.step_metrics(t, y, 0.0, 1.0)
+        for key, val, tt in (("envelope", exc, t_w), ("overshoot", m.overshoot, None),
+                             ("settling", m.settling_time_s, None), ("sse", m.steady_state_error, None)):
+            if val > worst[key][0]:
+                worst[key] = (val, j, tt)
+    rows = []
+    if not ys:
+        return [CheckRow("step_envelope", False, float("nan"), step_tol, float("nan"), "fraction",
+                         note="no stable plant to simulate")]
+    ys = np.array(ys)
+    curves.update(step_t_s=t, step_y_min=ys.min(axis=0), step_y_max=ys.max(axis=0), step_tl=y_l, step_tu=y_u)
+    v, j, tt = worst["envelope"]
+    rows.append(CheckRow("step_envelope", bool(v <= step_tol), float(v), float(step_tol), float(step_tol - v),
+                         "fraction", t_s=tt, params=_params_at(samples, j),
+                         note=f"largest excursion outside the Tl/Tu step envelope over {len(ys)} plants"))
+    for key, name, limit in (("overshoot", "overshoot", tr.overshoot_max),
+                             ("settling", "settling_time", tr.settling_time_s),
+                             ("sse", "steady_state_error", tr.steady_state_error_max)):
+        v, j, _ = worst[key]
+        unit = "s" if key == "settling" else "fraction"
+        if limit is None:
+            rows.append(CheckRow(name, True, float(v), float("nan"), float("nan"), unit,
+                                 params=_params_at(samples, j), checked=False, note="no limit in the spec"))
+        else:
+            rows.append(CheckRow(name, bool(v <= limit), float(v), float(limit), float(limit - v), unit,
+                                 params=_params_at(samples, j)))
+    return rows

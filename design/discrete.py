@@ -1,0 +1,173 @@
+"""Discretisation of G and F, the JSON form for ``controller.json``, and a realisation with
+anti-windup implementing the ``Controller`` protocol of :mod:`workbench.rig.base`.
+
+Anti-windup (Astrom & Wittenmark, *Computer-Controlled Systems*, observer form): the controller
+A(q) u = B(q) e is run as
+
+    A_aw(q) v = B(q) e + (A_aw(q) - A(q)) u,    u = sat(v),
+
+where A_aw is A with every root on or outside the unit circle (the integrator z = 1) replaced by
+the stable root ``aw_pole`` (default exp(-ts / 0.05 s)). In the linear range u = v and this is
+exactly A u = B e (the correction term is identically zero, so the realisation equals
+``scipy.signal.lfilter(b, a, e)``); when the duty saturates, the controller state follows the
+applied duty through the stable A_aw instead of integrating the error: no windup. With
+``anti_windup=False`` A_aw = A (the plain filter, then clipped).
+
+Difference equations use q^-1 coefficients: ``a[0] = 1``, ``y_k = sum b_i x_{k-i} - sum_{i>=1}
+a_i y_{k-i}``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from workbench.design.errors import SpecError
+
+
+@dataclass(frozen=True)
+class DiscreteFilter:
+    """A discrete transfer function b(q^-1)/a(q^-1) at ``ts_s`` with a[0] = 1."""
+
+    b: tuple[float, ...]
+    a: tuple[float, ...]
+    ts_s: float
+    method: str = "tustin"
+    prewarp_rad_s: float | None = None
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.a, dtype=float)
+        b = np.asarray(self.b, dtype=float)
+        if len(a) == 0 or a[0] == 0 or not np.all(np.isfinite(a)) or not np.all(np.isfinite(b)):
+            raise SpecError("a", self.a, "finite coefficients with a[0] != 0")
+        object.__setattr__(self, "b", tuple(float(v) for v in b / a[0]))
+        object.__setattr__(self, "a", tuple(float(v) for v in a / a[0]))
+
+    def dc_gain(self) -> float:
+        return float(np.sum(self.b) / np.sum(self.a)) if abs(np.sum(self.a)) > 1e-15 else float("inf")
+
+    def to_dict(self) -> dict:
+        return {"b": list(self.b), "a": list(self.a), "ts_s": self.ts_s, "method": self.method,
+                "prewarp_rad_s": self.prewarp_rad_s}
+
+
+def discretise(sys: control.TransferFunction, ts_s: float, method: str = "tustin",
+               prewarp_rad_s: float | None = None) -> DiscreteFilter:
+    """``sys`` at ``ts_s`` by ``tustin`` (optionally prewarped at ``prewarp_rad_s``) or ``zoh``."""
+    if method not in ("tustin", "zoh"):
+        raise SpecError("method", method, "one of tustin, zoh")
+    if not (ts_s > 0 and math.isfinite(ts_s)):
+        raise SpecError("ts_s", ts_s, "a sample period > 0 s")
+    if prewarp_rad_s is not None and (method != "tustin" or not 0 < prewarp_rad_s < math.pi / ts_s):
+        raise SpecError("prewarp_rad_s", prewarp_rad_s, f"a frequency in (0, {math.pi / ts_s:g}) rad/s, Tustin only")
+    kw = {"prewarp_frequency": prewarp_rad_s} if prewarp_rad_s is not None else {}
+    d = control.sample_system(sys, ts_s, method=method, **kw)
+    num = np.asarray(d.num[0][0], dtype=float)
+    den = np.asarray(d.den[0][0], dtype=float)
+    # z-polynomials -> q^-1 coefficients: pad the numerator to the denominator's length
+    num = np.r_[np.zeros(len(den) - len(num)), num]
+    return DiscreteFilter(tuple(num), tuple(den), float(ts_s), method, prewarp_rad_s)
+
+
+def _tf_dict(sys: control.TransferFunction) -> dict:
+    return {"num": [float(v) for v in sys.num[0][0]], "den": [float(v) for v in sys.den[0][0]]}
+
+
+def controller_dict(G: control.TransferFunction, F: control.TransferFunction | None, ts_s: float, *,
+                    method: str = "tustin", prewarp_rad_s: float | None = None,
+                    structure_params: dict | None = None, units: dict | None = None) -> dict:
+    """The JSON-safe content of ``controller.json``: G and F continuous (num/den) and discrete
+    (b, a at ``ts_s``), and the structure parameters."""
+    out = {"ts_s": float(ts_s), "method": method, "prewarp_rad_s": prewarp_rad_s,
+           "units": units or {"G": "duty per N", "F": "1 (force to force)"},
+           "G": {"continuous": _tf_dict(G), "discrete": discretise(G, ts_s, method, prewarp_rad_s).to_dict()}}
+    if F is not None:
+        out["F"] = {"continuous": _tf_dict(F), "discrete": discretise(F, ts_s, method, prewarp_rad_s).to_dict()}
+    if structure_params is not None:
+        out["structure"] = structure_params
+    return out
+
+
+def filter_from_dict(d: dict) -> DiscreteFilter:
+    return DiscreteFilter(tuple(d["b"]), tuple(d["a"]), float(d["ts_s"]), d.get("method", "tustin"),
+                          d.get("prewarp_rad_s"))
+
+
+class QftController:
+    """The two-degree-of-freedom QFT controller u = G (F r - y), duty-limited, with anti-windup.
+
+    ``g_discrete``: the controller (duty per N); ``f_discrete``: the prefilter (or None);
+    ``duty_limits``: (lo, hi); ``anti_windup``: observer form (module docstring) or plain;
+    ``aw_pole``: the root replacing the integrator in A_aw (default exp(-ts / 0.05 s)).
+    """
+
+    def __init__(self, g_discrete: DiscreteFilter, f_discrete: DiscreteFilter | None = None, *,
+                 duty_limits: tuple[float, float] = (-1.0, 1.0), anti_windup: bool = True,
+                 aw_pole: float | None = None) -> None:
+        lo, hi = duty_limits
+        if not lo < hi:
+            raise SpecError("duty_limits", duty_limits, "lo < hi")
+        if f_discrete is not None and abs(f_discrete.ts_s - g_discrete.ts_s) > 1e-12:
+            raise SpecError("f_discrete.ts_s", f_discrete.ts_s, f"the controller's ts_s = {g_discrete.ts_s}")
+        self._ts = g_discrete.ts_s
+        self.duty_limits = (float(lo), float(hi))
+        a = np.asarray(g_discrete.a)
+        b = np.asarray(g_discrete.b)
+        b = np.r_[b, np.zeros(max(0, len(a) - len(b)))]
+        a = np.r_[a, np.zeros(max(0, len(b) - len(a)))]
+        self._b, self._a = b, a
+        if anti_windup:
+            lam = math.exp(-self._ts / 0.05) if aw_pole is None else float(aw_pole)
+            if not 0 <= lam < 1:
+                raise SpecError("aw_pole", aw_pole, "a root in [0, 1)")
+            roots = np.roots(a)
+            roots = np.where(np.abs(roots) >= 1 - 1e-6, lam, roots)
+            c = np.real(np.poly(roots)) if len(roots) else np.array([1.0])
+        else:
+            c = a.copy()
+        self._c = c
+        self._fb = np.asarray(f_discrete.b) if f_discrete is not None else np.array([1.0])
+        self._fa = np.asarray(f_discrete.a) if f_discrete is not None else np.array([1.0])
+        n = len(a)
+        self._e = np.zeros(n)      # e_k, e_{k-1}, ...
+        self._u = np.zeros(n)      # u_k, u_{k-1}, ... (saturated)
+        self._v = np.zeros(n)      # v_k, ... (unsaturated)
+        self._r = np.zeros(len(self._fb))
+        self._rf = np.zeros(len(self._fa))
+        self.saturated = False
+
+    @property
+    def ts_s(self) -> float:
+        return self._ts
+
+    def reset(self, r_n: float, y_n: float, u0: float) -> None:
+        """States at equilibrium: the prefilter at rest at ``r_n``, past duties ``u0``; so a zero
+        error (``r_n == y_n``) keeps the duty at ``u0`` (bumpless)."""
+        dc = float(np.sum(self._fb) / np.sum(self._fa))
+        self._r[:] = r_n
+        self._rf[:] = dc * r_n
+        self._e[:] = dc * r_n - y_n
+        u0c = float(np.clip(u0, *self.duty_limits))
+        self._u[:] = u0c
+        self._v[:] = u0c
+        self.saturated = False
+
+    def step(self, r_n: float, y_n: float) -> float:
+        """One sample: set-point and measured force (N) -> saturated duty."""
+        self._r = np.roll(self._r, 1)
+        self._r[0] = r_n
+        self._rf = np.roll(self._rf, 1)
+        self._rf[0] = float(np.dot(self._fb, self._r) - np.dot(self._fa[1:], self._rf[1:]))
+        self._e = np.roll(self._e, 1)
+        self._e[0] = self._rf[0] - y_n
+        self._u = np.roll(self._u, 1)
+        self._v = np.roll(self._v, 1)
+        v = (float(np.dot(self._b, self._e)) - float(np.dot(self._a[1:], self._u[1:]))
+             + float(np.dot(self._c[1:], self._u[1:] - self._v[1:])))
+        u = min(max(v, self.duty_limits[0]), self.duty_limits[1])
+        self.saturated = u != v
+        self._v[0] = v
+        self._u[0] = u
+        return u

@@ -1,0 +1,154 @@
+"""Prefilter design: F placing |F T| inside [|Tl|, |Tu|] over the family, verified in time.
+
+Given G, the closed loops T = L/(1+L) over a family sample give, on a dense grid up to the
+tracking band edge, the admissible band for |F|:  20log|Tl| - min 20log|T| <= 20log|F| <=
+20log|Tu| - max 20log|T|. The prefilter ``F(s) = prod(s/z + 1) / (prod(s/p + 1)
+prod(s^2/wn^2 + 2 zeta s/wn + 1))`` (unit DC gain) minimises the squared band violation (dB) plus
+the squared excursions of the step responses of F T outside the Tl/Tu step envelope (and beyond
+the settling and overshoot targets) for a subset of plants. The step responses of F T are
+computed by filtering the precomputed step responses of T through F (Tustin at the simulation
+step), so each evaluation is cheap. Search: a Sobol sample, then Nelder-Mead from the best points.
+The result is verified by :func:`workbench.design.check`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from scipy import optimize, signal
+from scipy.stats import qmc
+from workbench.design import timeresp
+from workbench.design.check import CheckReport, check, step_response, tf_coeffs
+from workbench.design.errors import DesignError, SpecError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PrefilterResult:
+    """``F`` (unit-free), its zeros/poles, the objective reached and the full check."""
+
+    F: control.TransferFunction
+    real_zeros_rad_s: tuple[float, ...]
+    real_poles_rad_s: tuple[float, ...]
+    complex_poles: tuple[tuple[float, float], ...]
+    objective: float
+    check: CheckReport | None
+    elapsed_s: float
+
+    def structure_params(self) -> dict:
+        return {"real_zeros_rad_s": list(self.real_zeros_rad_s), "real_poles_rad_s": list(self.real_poles_rad_s),
+                "complex_poles": [{"wn_rad_s": w, "zeta": z} for w, z in self.complex_poles]}
+
+
+def _build(x: np.ndarray, n_z: int, n_p: int, n_c: int):
+    rz = tuple(10 ** x[:n_z])
+    rp = tuple(10 ** x[n_z:n_z + n_p])
+    cp = tuple((10 ** x[n_z + n_p + 2 * i], x[n_z + n_p + 2 * i + 1]) for i in range(n_c))
+    num = np.array([1.0])
+    den = np.array([1.0])
+    for z in rz:
+        num = np.polymul(num, [1 / z, 1.0])
+    for p in rp:
+        den = np.polymul(den, [1 / p, 1.0])
+    for wn, zeta in cp:
+        den = np.polymul(den, [1 / wn**2, 2 * zeta / wn, 1.0])
+    return num, den, rz, rp, cp
+
+
+def prefilter(family, G: control.TransferFunction, spec, *, n_real_zeros: int = 1, n_real_poles: int = 1,
+              n_complex_poles: int = 1, seed: int = 0, n_init: int = 256, n_starts: int = 3,
+              maxfev: int = 800, n_omega: int = 300, n_time_plants: int = 40, n_t: int = 1500,
+              time_weight: float = 1e4, band_margin_db: float = 0.1,
+              verify: bool = True) -> PrefilterResult:
+    """Design the prefilter for ``G`` over ``family`` (see the module docstring).
+
+    ``band_margin_db`` keeps |F| that far inside the band (the dense check uses more plants);
+    ``time_weight`` weighs the step-response terms against the band violation.
+    Raises :class:`SpecError` when the spec has no tracking part, :class:`DesignError` when the
+    relative degree of F would be < 1.
+    """
+    tr = spec.tracking
+    if tr is None:
+        raise SpecError("tracking", None, "a tracking spec to design a prefilter for")
+    if n_real_poles + 2 * n_complex_poles <= n_real_zeros:
+        raise DesignError("the prefilter must be strictly proper", reason="improper_prefilter")
+    t0 = time.perf_counter()
+    w_design = np.asarray(spec.omegas_rad_s)
+    w_max = tr.omega_max_rad_s if tr.omega_max_rad_s is not None else w_design.max()
+    w = np.geomspace(w_design.min() / 10, w_max, n_omega)
+    samples = family.samples(n_edge=12, n_interior=40, rng=np.random.default_rng(2))
+    P = family.response(w, samples)
+    num_g, den_g = tf_coeffs(G)
+    Gw = np.polyval(num_g, 1j * w) / np.polyval(den_g, 1j * w)
+    L = Gw[:, None] * P
+    tdb = 20 * np.log10(np.abs(L / (1 + L)))
+    hi_db = 20 * np.log10(tr.tu_mag(w)) - tdb.max(axis=1) - band_margin_db
+    lo_db = 20 * np.log10(tr.tl_mag(w)) - tdb.min(axis=1) + band_margin_db
+    # time domain: step responses of T for a subset of plants (corners first)
+    tl_ts = timeresp.settling_time(np.linspace(0, 100, 20001),
+                                   step_response(tr.tl_num, tr.tl_den, np.linspace(0, 100, 20001)), 0, 1)
+    t_end = 3 * max(tl_ts, tr.settling_time_s or 0.0)
+    t = np.linspace(0, t_end, n_t)
+    dt = t[1] - t[0]
+    y_l = step_response(tr.tl_num, tr.tl_den, t)
+    y_u = step_response(tr.tu_num, tr.tu_den, t)
+    n = len(next(iter(samples.values())))
+    corner = np.ones(n, dtype=bool)
+    for k in family.param_names:
+        lo_k, hi_k = family.param_ranges[k] if hasattr(family, "param_ranges") else (None, None)
+        corner &= np.isclose(samples[k], lo_k) | np.isclose(samples[k], hi_k)
+    idx = np.concatenate([np.nonzero(corner)[0], np.nonzero(~corner)[0][::max(1, n // n_time_plants)]])
+    idx = idx[:n_time_plants]
+    num_p, den_p = family.polys(samples)
+    ty = []
+    for j in idx:
+        num = np.polymul(num_g, num_p[j])
+        den = np.polyadd(np.polymul(den_g, den_p[j]), num)
+        ty.append(step_response(num, den, t))
+    ty = np.array(ty)
+    # "impulse" of T steps: filter the step of T through F <=> step of F T
+    n_z, n_p, n_c = n_real_zeros, n_real_poles, n_complex_poles
+    lo_f, hi_f = math.log10(w_design.min()), math.log10(w_max) + 0.5
+    lo = np.r_[[lo_f] * (n_z + n_p), np.tile([lo_f, 0.4], n_c)]
+    hi = np.r_[[hi_f] * (n_z + n_p), np.tile([hi_f, 1.5], n_c)]
+    ts_target = tr.settling_time_s
+    os_target = tr.overshoot_max
+
+    def objective(x):
+        x = np.clip(x, lo, hi)
+        num, den, *_ = _build(x, n_z, n_p, n_c)
+        fdb = 20 * np.log10(np.abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)))
+        jf = 100 * np.mean(np.clip(fdb - hi_db, 0, None) ** 2 + np.clip(lo_db - fdb, 0, None) ** 2)
+        b, a = signal.bilinear(num, den, fs=1.0 / dt)
+        y = signal.lfilter(b, a, ty, axis=1)
+        exc = np.maximum(y_l - y, y - y_u)
+        jt = np.mean(np.clip(exc, 0, None) ** 2) * time_weight
+        if os_target is not None:
+            jt += time_weight * np.sum(np.clip(y.max(axis=1) - 1 - os_target * 0.95, 0, None) ** 2)
+        if ts_target is not None:
+            late = t > 0.9 * ts_target
+            jt += time_weight * np.mean(np.clip(np.abs(y[:, late] - 1) - 0.016, 0, None) ** 2)
+        return float(jf + jt)
+
+    sob = qmc.Sobol(len(lo), scramble=True, seed=seed)
+    xs = lo + (hi - lo) * sob.random(n_init)
+    f = np.array([objective(x) for x in xs])
+    order = np.argsort(f)
+    best_x, best_f = xs[order[0]], f[order[0]]
+    for i in order[:n_starts]:
+        res = optimize.minimize(objective, xs[i], method="Nelder-Mead",
+                                options={"maxfev": maxfev, "xatol": 1e-5, "fatol": 1e-12})
+        if res.fun < best_f:
+            best_x, best_f = np.clip(res.x, lo, hi), float(res.fun)
+    num, den, rz, rp, cp = _build(best_x, n_z, n_p, n_c)
+    F = control.tf(list(num), list(den))
+    report = check(family, G, F, spec) if verify else None
+    return PrefilterResult(F=F, real_zeros_rad_s=tuple(float(v) for v in rz), real_poles_rad_s=tuple(float(v) for v in rp),
+                           complex_poles=tuple((float(a), float(b)) for a, b in cp), objective=float(best_f),
+                           check=report, elapsed_s=time.perf_counter() - t0)

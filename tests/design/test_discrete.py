@@ -1,0 +1,99 @@
+"""Discretisation, controller.json content, and the anti-windup realisation."""
+
+import json
+
+import control
+import numpy as np
+import pytest
+from scipy import signal
+from workbench.design import QftController, SpecError, controller_dict, discretise, filter_from_dict
+from workbench.design.paper import paper_f, paper_g
+from workbench.rig.base import Controller
+
+
+def test_tustin_and_zoh_match_control():
+    g = paper_g()
+    for method in ("tustin", "zoh"):
+        d = discretise(g, 0.01, method)
+        ref = control.sample_system(g, 0.01, method=method)
+        w = np.array([0.1, 1.0, 10.0])
+        z = np.exp(1j * w * 0.01)
+        got = np.polyval(d.b[::-1], 1 / z) / np.polyval(d.a[::-1], 1 / z)
+        want = control.frequency_response(ref, w).complex.ravel()
+        assert np.allclose(got, want, rtol=1e-9)
+    f = discretise(paper_f(), 0.01)
+    assert f.dc_gain() == pytest.approx(1.0, rel=1e-9)
+    pw = discretise(paper_g(), 0.01, prewarp_rad_s=20.0)
+    z = np.exp(1j * 20.0 * 0.01)
+    got = np.polyval(pw.b[::-1], 1 / z) / np.polyval(pw.a[::-1], 1 / z)
+    want = control.frequency_response(paper_g(), [20.0]).complex[0, 0] if False else \
+        np.polyval(paper_g().num[0][0], 20j) / np.polyval(paper_g().den[0][0], 20j)
+    assert abs(got - want) < 1e-9 * abs(want)   # prewarping is exact at its frequency
+    with pytest.raises(SpecError):
+        discretise(paper_g(), 0.01, "euler")
+
+
+def test_controller_dict_is_json_safe():
+    d = controller_dict(paper_g(), paper_f(), 0.01, structure_params={"structure": "paper"})
+    text = json.dumps(d)
+    back = json.loads(text)
+    g = filter_from_dict(back["G"]["discrete"])
+    assert g.a[0] == 1.0 and len(g.b) == len(g.a)
+    assert back["G"]["continuous"]["den"][-1] == 0.0   # the integrator
+
+
+def _linear_signals(n=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=n) * 2.0, rng.normal(size=n)
+
+
+def test_linear_range_equals_lfilter():
+    g, f = discretise(paper_g(), 0.01), discretise(paper_f(), 0.01)
+    r, y = _linear_signals()
+    for aw in (True, False):
+        c = QftController(g, f, duty_limits=(-1e6, 1e6), anti_windup=aw)
+        c.reset(0.0, 0.0, 0.0)
+        u = np.array([c.step(a, b) for a, b in zip(r, y, strict=True)])
+        e = signal.lfilter(f.b, f.a, r) - y
+        ref = signal.lfilter(g.b, g.a, e)
+        assert np.max(np.abs(u - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_protocol_and_bumpless_reset():
+    c = QftController(discretise(paper_g(), 0.01), discretise(paper_f(), 0.01))
+    assert isinstance(c, Controller) and c.ts_s == 0.01
+    c.reset(5000.0, 5000.0, 0.37)
+    u = [c.step(5000.0, 5000.0) for _ in range(500)]
+    assert np.allclose(u, 0.37, atol=1e-9)
+
+
+def _p2_closed_loop(controller, r_n, n, k=10000.0, t1=0.2, t2=5.0, ts=0.01):
+    """ZOH-exact P2 plant under the controller; returns force and duty."""
+    plant = control.sample_system(control.tf([k], np.polymul([t1, 1], [t2, 1])), ts, method="zoh")
+    ss = control.ss(plant)
+    x = np.zeros((ss.A.shape[0], 1))
+    ys, us = [], []
+    controller.reset(0.0, 0.0, 0.0)
+    y = 0.0
+    for _ in range(n):
+        u = controller.step(r_n, y)
+        x = ss.A @ x + ss.B * u
+        y = float((ss.C @ x + ss.D * u)[0, 0])
+        ys.append(y)
+        us.append(u)
+    return np.array(ys), np.array(us)
+
+
+def test_anti_windup_prevents_windup_overshoot():
+    # a set-point the duty limit cannot reach quickly: the duty saturates for a long time
+    g = discretise(paper_g() * 10, 0.01)
+    lim = (-0.3, 0.3)
+    r = 2500.0
+    y_aw, u_aw = _p2_closed_loop(QftController(g, None, duty_limits=lim, anti_windup=True), r, 3000)
+    y_plain, _ = _p2_closed_loop(QftController(g, None, duty_limits=lim, anti_windup=False), r, 3000)
+    assert np.any(u_aw == lim[1])                      # it did saturate
+    os_aw = (y_aw.max() - r) / r
+    os_plain = (y_plain.max() - r) / r
+    assert os_plain > 0.1                              # the plain realisation winds up
+    assert os_aw < 0.02                                # the anti-windup one does not
+    assert abs(y_aw[-1] - r) / r < 0.01                # and still reaches the set-point

@@ -1,0 +1,94 @@
+"""Automatic loop shaping, prefilter and the full check on the paper's problem."""
+
+import functools
+
+import control
+import numpy as np
+import pytest
+from scipy import signal
+from workbench.design import (
+    STRUCTURES,
+    FeedbackCost,
+    SpecError,
+    bounds,
+    check,
+    controller_tf,
+    loopshape,
+    prefilter,
+    templates,
+)
+from workbench.design.loopshape import ShapeParams
+from workbench.design.paper import paper_family, paper_g, paper_spec
+
+
+@functools.lru_cache(maxsize=1)
+def design_bounds():
+    fam, spec = paper_family(), paper_spec()
+    tpl = templates(fam, spec.omegas_rad_s, n_edge=200, n_interior=100, max_refine=0)
+    return bounds(tpl, spec)
+
+
+@functools.cache
+def shaped(decay):
+    return loopshape(design_bounds(), paper_family(), paper_spec(), structure="paper", seed=0,
+                     min_decay_rate_1_s=decay)
+
+
+def test_shaped_controller_meets_every_feedback_spec():
+    res = shaped(0.0)
+    assert res.check is not None and res.check.passed, res.check.to_json()
+    rows = {r.spec: r for r in res.check.rows}
+    assert rows["closed_loop_stability"].passed and rows["closed_loop_stability"].value < 0
+    assert res.check.n_omega >= 500 and res.check.n_plants > 300
+    # the nominal loop satisfies every design bound exactly at the design frequencies
+    b = design_bounds()
+    w = np.asarray(b.omegas_rad_s)
+    loop = control.frequency_response(res.G, w).complex.ravel() * b.nominal_response
+    assert np.all(b.violation_db(loop) <= 0)
+    # cost of feedback next to the paper's G (the paper's G fails its specs between frequencies)
+    cost = FeedbackCost(paper_family(), 0.01)
+    g_cost, g_hf = cost(np.asarray(paper_g().num[0][0]), np.asarray(paper_g().den[0][0]))
+    assert res.cost > 0 and g_cost > 0
+    assert res.cost < 3 * g_cost
+    paper_report = check(paper_family(), paper_g(), None, paper_spec())
+    assert not paper_report.passed
+
+
+def test_deterministic_for_a_seed():
+    kw = {"structure": "pid_lead", "seed": 3, "n_init": 128, "n_starts": 2, "maxfev": 300, "verify": False,
+          "n_extra_omega": 4, "min_decay_rate_1_s": 0.0}
+    a = loopshape(design_bounds(), paper_family(), paper_spec(), **kw)
+    b = loopshape(design_bounds(), paper_family(), paper_spec(), **kw)
+    assert a.gain == b.gain and a.shape == b.shape
+
+
+def test_full_design_with_prefilter_meets_time_domain_intent():
+    res = shaped(None)   # default: a closed-loop decay-rate intent from the spec's settling time
+    assert res.extra["min_decay_rate_1_s"] == pytest.approx(4.95 / paper_spec().tracking.settling_time_s)
+    assert res.check.passed
+    pf = prefilter(paper_family(), res.G, paper_spec())
+    assert abs(control.dcgain(pf.F) - 1) < 1e-12
+    report = pf.check
+    for name in ("step_envelope", "overshoot", "settling_time", "closed_loop_stability"):
+        assert report.row(name).passed, report.to_json()
+
+
+def test_feedback_cost_is_the_rms_gain_of_the_discrete_loop():
+    # Parseval: sqrt(mean |H(e^jw)|^2) over (0, pi) = sqrt(sum h_k^2) of the impulse response
+    fam = paper_family()
+    G = controller_tf("pid_lead", 0.02, ShapeParams(real_zeros=(0.5, 5.0), real_poles=(50.0, 80.0)))
+    cost, hf = FeedbackCost(fam, 0.01, n_theta=8192)(np.asarray(G.num[0][0]), np.asarray(G.den[0][0]))
+    gd = control.sample_system(G, 0.01, method="tustin")
+    pd_ = control.sample_system(fam.nominal_tf(), 0.01, method="zoh")
+    h = control.feedback(gd, pd_)
+    num, den = np.asarray(h.num[0][0]), np.asarray(h.den[0][0])
+    imp = signal.dimpulse((num, den, 0.01), n=20000)[1][0].ravel()
+    assert cost == pytest.approx(np.sqrt(np.sum(imp**2)), rel=1e-3)
+    assert hf == 0.0   # strictly proper: no gain at the Nyquist frequency
+
+
+def test_unknown_structure_lists_valid_ones():
+    with pytest.raises(SpecError) as exc:
+        loopshape(design_bounds(), paper_family(), paper_spec(), structure="pidd")
+    for name in STRUCTURES:
+        assert name in str(exc.value)

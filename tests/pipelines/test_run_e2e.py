@@ -1,0 +1,135 @@
+"""The whole pipeline end to end through the CLI on the simulated rig: the short campaign.
+
+One store is shared by the module (the campaign runs once from empty); the tests then check the
+cache, the report, the lineage and the resume after a kill.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+from workbench.datasets import Store
+from workbench.pipelines.cli import app
+
+ENV = {"COLUMNS": "250"}
+
+
+@pytest.fixture(scope="module")
+def campaign_store(tmp_path_factory):
+    root = tmp_path_factory.mktemp("store")
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
+    assert res.exit_code == 0, res.output
+    return root, json.loads(res.stdout)
+
+
+def test_first_run_computes_every_stage(campaign_store):
+    _root, summary = campaign_store
+    stages = [r["stage"] for r in summary["results"]]
+    assert stages == ["acquire"] * 3 + ["identify", "design", "validate", "report"]
+    assert summary["computed"] == len(stages)
+    assert all(r["status"] == "complete" for r in summary["results"])
+    assert Path(summary["report"]).is_file()
+
+
+def test_second_run_is_all_cache_hits(campaign_store):
+    root, first = campaign_store
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
+    assert res.exit_code == 0, res.output
+    second = json.loads(res.stdout)
+    assert second["computed"] == 0
+    assert [r["id"] for r in second["results"]] == [r["id"] for r in first["results"]]
+
+
+def test_changing_one_parameter_recomputes_only_what_depends_on_it(campaign_store, tmp_path):
+    root, first = campaign_store
+    camp = tmp_path / "c.toml"
+    camp.write_text('name = "short"\n[acquire.prbs]\nn_bits = 7\n[validate]\nscenarios = "short"\n'
+                    'baselines = ["pid75"]\n[design]\nseed = 1\n')
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", str(camp), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    by_stage = {r["stage"]: r for r in out["results"]}
+    assert all(r["cached"] for r in out["results"] if r["stage"] in ("acquire", "identify"))
+    assert not by_stage["design"]["cached"] and not by_stage["validate"]["cached"]
+
+
+def test_lineage_and_verify(campaign_store):
+    root, summary = campaign_store
+    val = next(r["id"] for r in summary["results"] if r["stage"] == "validate")
+    store = Store(root)
+    lin = store.lineage(val)
+    assert set(lin["stage"]) == {"validate", "design", "identify", "acquire"}
+    assert store.verify().ok
+
+
+class _Images(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.srcs: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.srcs.append(dict(attrs).get("src", ""))
+
+
+def test_report_embeds_every_figure(campaign_store):
+    root, summary = campaign_store
+    html = Path(summary["report"]).read_text()
+    parser = _Images()
+    parser.feed(html)
+    store = Store(root)
+    n_figures = 0
+    for r in summary["results"]:
+        if r["stage"] in ("acquire", "report"):
+            continue
+        n_figures += len(store.load(r["id"]).manifest.get("figures", {}))
+    assert n_figures >= 10
+    assert len(parser.srcs) == n_figures
+    assert all(s.startswith("data:image/png;base64,") for s in parser.srcs)
+    assert "QFT against PID" in html and "Lineage" in html
+
+
+def test_killed_run_resumes_from_the_last_published_version(tmp_path):
+    """SIGKILL the campaign once its first experiment is published; the rerun reuses it."""
+    root = tmp_path / "store"
+    env = {**os.environ, **ENV, "WORKBENCH_STORE": str(root)}
+    proc = subprocess.Popen([sys.executable, "-m", "workbench.pipelines", "-q", "run", "short"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    published: list[str] = []
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (root / "catalog.sqlite").exists():
+                cat = Store(root).catalog()
+                published = list(cat[cat["stage"] == "acquire"]["id"])
+                if published:
+                    break
+            time.sleep(0.2)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert published, "the first experiment was never published"
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    cached = [r["id"] for r in out["results"] if r["cached"]]
+    assert set(published) <= set(cached)
+    assert Store(root).verify().ok
+
+
+def test_bad_campaign_file_is_named(tmp_path):
+    camp = tmp_path / "c.toml"
+    camp.write_text("[validate]\nbaseline = ['pid75']\n")
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(tmp_path / "s"), "run", str(camp)])
+    assert res.exit_code == 1
+    assert re.search(r"unknown key 'validate.baseline'.*did you mean 'baselines'", res.output)
