@@ -16,9 +16,12 @@ divides by 10.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
+
+if TYPE_CHECKING:  # control is imported where a transfer function is built (it takes ~1 s to import)
+    import control
 
 #: Newtons per paper force unit (daN).
 PAPER_FORCE_UNIT_N: float = 10.0
@@ -75,16 +78,22 @@ PAPER_OVERSHOOT_MAX: float = 0.10
 
 def paper_tu() -> control.TransferFunction:
     """Upper tracking model Tu(s) of Eq. (5)."""
+    import control
+
     return control.tf([625.0], [1.0, 31.5, 187.5, 625.0])
 
 
 def paper_tl() -> control.TransferFunction:
     """Lower tracking model Tl(s) of Eq. (5)."""
+    import control
+
     return control.tf([1250.0], [1.0, 33.5, 250.5, 1000.0, 1250.0])
 
 
 def paper_g_paper_units() -> control.TransferFunction:
     """The published controller G(s) of Eq. (8), paper force units (daN) to duty."""
+    import control
+
     s = control.tf("s")
     return 0.1367 * (s**2 / 9.5481 + 2.376 * s / 3.09 + 1) * (s / 59 + 1) / (
         s * (s / 132.6 + 1) * (s / 42.38 + 1))
@@ -97,6 +106,8 @@ def paper_g() -> control.TransferFunction:
 
 def paper_f() -> control.TransferFunction:
     """The published prefilter F(s) of Eq. (9) (force to force, unit-free)."""
+    import control
+
     return control.tf([0.7663, 1.0], [0.04521, 0.3459, 1.301, 1.0])
 
 

@@ -97,6 +97,7 @@ def identify(
     ts_s: float = typer.Option(None, "--ts-s", help="Sample period of the imported record, s."),
     input_col: str = typer.Option(None, "--input-col", help="Input column (name or 0-based index)."),
     output_col: str = typer.Option(None, "--output-col", help="Output column (name or 0-based index)."),
+    detrend: bool = typer.Option(True, "--detrend/--no-detrend", help="Remove the means first (imported records)."),
     force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
     as_json: bool = typer.Option(False, "--json", help="Print the result (and the models) as JSON."),
 ) -> None:
@@ -121,7 +122,7 @@ def identify(
         if ts_s is None or input_col is None or output_col is None:
             raise PipelineError("--import needs --ts-s, --input-col and --output-col")
         result = identify_import(store, import_file, ts_s=ts_s, input_col=input_col, output_col=output_col,
-                                 options=options, force=force)
+                                 options=options, detrend=detrend, force=force)
     else:
         if not acquisitions:
             raise PipelineError("give at least one acquisition id (see `workbench ls --stage acquire`)")

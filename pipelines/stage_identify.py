@@ -173,11 +173,12 @@ def _notes(models, fam) -> list[str]:
 
 
 def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_col: str,
-                    options: IdentifyOptions, force: bool = False) -> StageResult:
+                    options: IdentifyOptions, detrend: bool = True, force: bool = False) -> StageResult:
     """Identify an external record (CSV, .dat, .mat) through the same fitting code.
 
-    Every structure of :data:`STRUCTURES` is fitted and compared by AIC; the requested one is the
-    headline model.
+    With ``detrend`` the means of input and output are removed first (MATLAB's ``detrend(z, 0)``,
+    what users of ``procest`` do with such records). Every structure of :data:`STRUCTURES` is
+    fitted and compared by AIC; the requested one is the headline model.
     """
     from workbench.ident import fit_p2, select_structure
     from workbench.pipelines.records import read_record
@@ -187,13 +188,15 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
     rec = read_record(path, input_col=cols[0], output_col=cols[1], ts_s=ts_s)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     params = {"file_sha256": digest, "file_name": path.name, "input_col": str(input_col),
-              "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure}
+              "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure, "detrend": detrend}
     cv = code_version(STAGE)
     if not force:
         hit = store.find_cached(STAGE, params, [], cv)
         if hit:
             return StageResult(STAGE, hit, True, label=path.name)
     u, y = np.asarray(rec.u, dtype=float), np.asarray(rec.y, dtype=float)
+    if detrend:
+        u, y = u - u.mean(), y - y.mean()
     fits = []
     for s in STRUCTURES:
         try:
@@ -214,6 +217,7 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
 
         d.write_bytes("fig_fit.png", figure_png(plot_fit(head, u, y, y_label=str(output_col))))
         d.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
+                           "detrended": detrend, "failed_structures": sorted(set(STRUCTURES) - {m.structure for m in fits}),
                            "figures": {"fig_fit.png": f"{path.name}: measured against simulated ({head.structure})"},
                            "report_tables": ["models"], "notes": list(head.warnings)})
     return StageResult(STAGE, d.id, False, label=f"{path.name}: {head.structure} (AIC prefers {best.structure})")

@@ -231,3 +231,29 @@ def test_figures_render(short_step):
     assert len(plot_energy_summary(short_step).axes) == 2
     figs = energy_figures(short_step)
     assert set(figs) == {"energy_step", "energy_summary"}
+
+
+def test_energy_command_stores_the_comparison(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from workbench.datasets import Store
+    from workbench.pipelines.cli import app
+
+    runner = CliRunner(env={"COLUMNS": "250"})
+    res = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "step", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    (row,) = rows
+    assert row["test"] == "step" and row["paper_saving_percent"] == 60.71
+    # the saving is Eq. (1) of the paper applied to the stored energies
+    saving = 100 * (row["valve_fixed_pump_j"] - row["hybrid_no_regen_j"]) / row["valve_fixed_pump_j"]
+    assert abs(saving - row["saving_hybrid_no_regen_vs_valve_fixed_pump_percent"]) < 1e-9
+    store = Store(tmp_path)
+    v = store.load("latest:energy")
+    assert "energy_step.png" in v.files and v.manifest["assumptions"]
+    again = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "step"])
+    assert again.exit_code == 0 and "cached" in again.stdout
+    bad = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "ramp"])
+    assert bad.exit_code == 1 and "ramp" in bad.output
