@@ -22,13 +22,16 @@ def ladder_figure(title: str, runs: dict, *, paper_units: bool = True):
     conv = force_n_to_paper if paper_units else (lambda x: x)
     unit = "daN (paper unit)" if paper_units else "N"
     first = True
-    for name, rec in runs.items():
+    # the QFT controller last, so that it is drawn on top
+    for name, rec in sorted(runs.items(), key=lambda kv: kv[0] == "qft"):
         t = np.asarray(rec["t_s"])
         if first and "setpoint_n" in rec.columns:
             ax.plot(t, conv(np.asarray(rec["setpoint_n"])), "k--", lw=1.2, label="set-point")
             first = False
-        ax.plot(t, conv(np.asarray(rec["force_n"])), lw=1.1, color=COLOURS.get(name), label=name)
-        axu.plot(t, np.asarray(rec["duty"]), lw=0.9, color=COLOURS.get(name), label=name)
+        lw = 1.8 if name == "qft" else 1.1
+        ax.plot(t, conv(np.asarray(rec["force_n"])), lw=lw, color=COLOURS.get(name), label=name)
+        axu.plot(t, np.asarray(rec["duty"]), lw=0.8, color=COLOURS.get(name), label=name,
+                 alpha=1.0 if name == "qft" else 0.6)
     ax.set_ylabel(f"force [{unit}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)

@@ -47,7 +47,9 @@ def _experiment(store, ref: str):
     ts_s = float(m["ts_s"])
     prbs = m["experiment"]["prbs"]
     period = int(round((2 ** prbs["n_bits"] - 1) * prbs["bit_period_s"] / ts_s))
-    return vid, m["label"], float(m["experiment"]["stiffness_n_per_m"]), u, y, ts_s, period
+    # the PRBS spectrum has its first null at 2 pi / Tb: lines above it carry little input power
+    omega_max = 2 * np.pi / prbs["bit_period_s"]
+    return vid, m["label"], float(m["experiment"]["stiffness_n_per_m"]), u, y, ts_s, (period, omega_max)
 
 
 def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
@@ -87,9 +89,9 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
     exps = [_experiment(store, i) for i in ids]
     exps.sort(key=lambda e: e[2])  # by stiffness
     models, frfs, extra, consistency = [], [], [], []
-    for vid, label, _k, u, y, ts_s, period in exps:
+    for vid, label, _k, u, y, ts_s, (period, omega_max) in exps:
         m = fit_p2(u, y, ts_s, structure="P2", label=label)
-        f = frf_prbs(u, y, ts_s, period, discard_periods=1, label=label)
+        f = frf_prbs(u, y, ts_s, period, discard_periods=1, max_omega_rad_s=omega_max, label=label)
         c = check_consistency(m, f)
         models.append(m)
         frfs.append(f)
