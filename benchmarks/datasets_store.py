@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
 from workbench.datasets import McapRecorder, Store, read_mcap
 
 RESULTS = Path(__file__).resolve().parent / "results" / "datasets_store.json"

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from workbench.ident import discretise, fit_p2, prbs_input, smooth_force, steady_state_x0, track_plant
 from workbench.ident.structures import Structure, denominator, numerator
 

@@ -26,6 +26,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
+
 from workbench.ident import crb_p2, discretise, fit_p2, prbs_input, steady_state_x0  # noqa: E402
 from workbench.ident.structures import Structure, denominator, numerator  # noqa: E402
 

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from workbench.ident import discretise, fit_p2, prbs_input, steady_state_x0
 from workbench.ident.structures import Structure, denominator, numerator
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+
 from workbench.design.paper import PAPER_LADDER_PAPER_UNITS, PAPER_LADDER_STEP_S, PAPER_PIDS, force_paper_to_n
 from workbench.rig import RigError, RigParams, SimulatedRig, ladder, prbs
 

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
 from workbench.pipelines.energy import compare_energy
 from workbench.rig.params import RigParams

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from workbench.rig.base import Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.net import NetworkRig, ServerThread, decode_payload, encode_frame, sample_message

@@ -32,6 +32,7 @@ from pathlib import Path
 import numba
 import numpy as np
 from scipy.integrate import solve_ivp
+
 from workbench.rig import RigParams, SimulatedRig, prbs, simulate_batch
 from workbench.rig import model as kernel
 from workbench.rig.sim import operating_point

@@ -24,6 +24,7 @@ from pathlib import PurePath
 from typing import Any
 
 import numpy as np
+
 from workbench.datasets.errors import InvalidNameError, ParamsError
 
 ID_HEX_CHARS = 12

@@ -51,6 +51,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
+
 from workbench.datasets.errors import FormatError
 from workbench.datasets.keys import to_plain
 

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
 from workbench.datasets.errors import FormatError
 
 log = logging.getLogger(__name__)

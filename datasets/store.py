@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
 from workbench.datasets import keys
 from workbench.datasets.errors import (
     AmbiguousIdError,

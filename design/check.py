@@ -18,6 +18,7 @@ import control
 import numpy as np
 import pandas as pd
 from scipy import signal
+
 from workbench.design import timeresp
 from workbench.design.errors import SpecError
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
+
 from workbench.design.errors import DesignError, SpecError
 
 log = logging.getLogger(__name__)

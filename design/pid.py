@@ -37,6 +37,7 @@ import math
 import numbers
 
 import control
+
 from workbench.design.errors import SpecError
 
 

@@ -22,6 +22,7 @@ import control
 import numpy as np
 from scipy import optimize, signal
 from scipy.stats import qmc
+
 from workbench.design import timeresp
 from workbench.design.check import CheckReport, check, step_response, tf_coeffs
 from workbench.design.errors import DesignError, SpecError

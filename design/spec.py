@@ -38,6 +38,7 @@ from pathlib import Path
 import control
 import numpy as np
 from scipy import signal
+
 from workbench.design import timeresp
 from workbench.design.errors import SpecError
 

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import typer
+
 from workbench.pipelines.cli import app, state, stderr, stdout
 from workbench.pipelines.progress import progress_bar
 
@@ -242,6 +243,7 @@ def run(
     import time
 
     from rich.table import Table
+
     from workbench.pipelines.campaign import load_campaign
     from workbench.pipelines.stage_run import run_campaign
 
@@ -350,6 +352,7 @@ def energy(
     demand) next to the paper's 60.71 / 55.72 / 43.01 %.
     """
     from rich.table import Table
+
     from workbench.pipelines.stage_energy import energy as run_energy
 
     names = tuple(t.strip() for t in tests.split(",") if t.strip())

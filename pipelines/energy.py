@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from workbench.rig.base import Controller, RigError
 from workbench.rig.loop import run_closed_loop
 from workbench.rig.params import RigParams

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
 from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
 from workbench.pipelines.energy import HYBRID_ACCOUNTINGS, VALVE_ACCOUNTINGS, CaseComparison, EnergyComparison
 

@@ -11,6 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from workbench.design.paper import force_n_to_paper  # noqa: E402
 
 COLOURS = {"qft": "#1f77b4", "paper": "#2ca02c", "pid75": "#d62728", "pid30": "#ff7f0e"}

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from workbench.design.timeresp import step_metrics
 
 #: Settling allowance after the fastest possible transit when the spec gives none (s).

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 import pandas as pd
+
 from workbench.pipelines.html import Section, render
 from workbench.pipelines.provenance import code_version
 from workbench.pipelines.stage_acquire import StageResult

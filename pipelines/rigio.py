@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
 from workbench.rig.base import CHANNEL_UNITS, Recording
 
 #: Which recording columns go on which topic.

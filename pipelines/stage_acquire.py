@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from workbench.pipelines.campaign import AcquirePlan
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.provenance import code_version, environment

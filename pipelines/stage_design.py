@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+
 from workbench.pipelines.campaign import DesignOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.html import figure_png

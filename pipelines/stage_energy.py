@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pandas as pd
+
 from workbench.design import paper
 from workbench.pipelines.html import figure_png
 from workbench.pipelines.provenance import code_version, environment

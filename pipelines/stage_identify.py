@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
 from workbench.design import paper
 from workbench.pipelines.campaign import IdentifyOptions
 from workbench.pipelines.errors import PipelineError
@@ -73,7 +74,7 @@ def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
 
 def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
     """Identify every acquisition of ``acq_refs`` and build the family; one store version."""
-    from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs
+    from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
     from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
 
     ids = [store.resolve(r) for r in acq_refs]
@@ -95,7 +96,14 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
         c = check_consistency(m, f)
         models.append(m)
         frfs.append(f)
-        consistency.append({"label": label, "acquisition": vid, **_consistency_row(c)})
+        # the plant tracked through the recording (filterpy KF): did it drift during the experiment?
+        track = track_plant(u, y, ts_s)
+        consistency.append({"label": label, "acquisition": vid, **_consistency_row(c),
+                            "drift_detected": bool(track.drift_detected),
+                            "drift_time_s": float(track.drift_time_s), "tracked_t2_ref_s": float(track.t2_ref_s)})
+        if track.drift_detected:
+            log.warning("identify %s: the plant drifted during the experiment (from t = %.1f s)", label,
+                        track.drift_time_s)
         if options.structure != "P2":
             extra.append(fit_p2(u, y, ts_s, structure=options.structure, label=label))
         log.info("identify %s: K %.0f N/duty, T1 %.3f s, T2 %.2f s, fit %.1f %%", label, m.k, m.t1_s, m.t2_s,
@@ -139,7 +147,7 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
             "joint": None if joint is None else joint.to_dict(),
             "figures": figures,
             "report_tables": ["paper", "models", "consistency"],
-            "notes": _notes(models, fam),
+            "notes": _notes(models, fam, consistency),
             "wall_time_s": time.perf_counter() - t0,
             "environment": environment(),
         })
@@ -162,8 +170,12 @@ def _models_df(models) -> pd.DataFrame:
                           "warnings": "; ".join(m.warnings)} for m in models])
 
 
-def _notes(models, fam) -> list[str]:
+def _notes(models, fam, consistency=()) -> list[str]:
     notes = []
+    for c in consistency:
+        if c.get("drift_detected"):
+            notes.append(f"{c['label']}: the recursive estimator flags a drift of the slow time constant from "
+                         f"t = {c['drift_time_s']:.1f} s: the environment may have changed during the experiment.")
     for m in models:
         for w in m.warnings:
             notes.append(f"{m.label}: {w}")

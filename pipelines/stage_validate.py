@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pandas as pd
+
 from workbench.pipelines.campaign import ValidateOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.html import figure_png

@@ -15,6 +15,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 from rich.tree import Tree
+
 from workbench.pipelines.cli import app, state, stdout
 
 log = logging.getLogger(__name__)

@@ -42,6 +42,7 @@ from collections import deque
 
 import numpy as np
 from scipy.linalg import expm
+
 from workbench.rig.base import Recording, RigError, RigParamError, Sample
 
 logger = logging.getLogger(__name__)

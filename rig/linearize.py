@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+
 from workbench.rig import model
 from workbench.rig.params import RigParams
 from workbench.rig.sim import OperatingPoint, operating_point

@@ -25,6 +25,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 
 import numpy as np
+
 from workbench.rig.base import Controller, Recording, Rig, RigError, RigParamError, SafetyAbort, Sample
 from workbench.rig.safety import SafetyLimits, SafetySupervisor
 

@@ -31,6 +31,7 @@ import math
 
 import numba as nb
 import numpy as np
+
 from workbench.rig.params import RigParams
 
 __all__ = [

@@ -27,6 +27,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+
 from workbench.rig.base import Recording, RigError, RigParamError, Sample
 
 logger = logging.getLogger(__name__)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
+
 from workbench.rig import model
 from workbench.rig.base import Recording, RigError, RigParamError, Sample
 from workbench.rig.params import RigParams

@@ -48,6 +48,7 @@ from dataclasses import asdict, dataclass, fields
 import numba
 import numpy as np
 from scipy.optimize import brentq
+
 from workbench.rig.base import RigError, RigParamError, Sample
 from workbench.rig.params import RigParams
 from workbench.rig.sim import measure_force

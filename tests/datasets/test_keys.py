@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.datasets import InvalidNameError, ParamsError, StoreError
 from workbench.datasets.keys import (
     cache_key,

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
+
 from workbench.datasets import FormatError, McapRecorder, StoreError, read_mcap
 
 JS_DIR = Path(__file__).resolve().parents[1] / "js"

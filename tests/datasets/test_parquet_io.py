@@ -8,6 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.datasets import FormatError, StoreError, read_table, write_table
 
 TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=8)

@@ -8,6 +8,7 @@ import sqlite3
 import numpy as np
 import pandas as pd
 import pytest
+
 from workbench.datasets import (
     SCHEMA_VERSION,
     AmbiguousIdError,

@@ -6,6 +6,7 @@ import sqlite3
 
 import pytest
 from typer.testing import CliRunner
+
 from workbench.datasets import SCHEMA_VERSION, Store
 from workbench.pipelines.cli import app
 

@@ -9,6 +9,7 @@ import textwrap
 import time
 
 import pytest
+
 from workbench.datasets import Store, UnknownIdError
 
 CHILD = textwrap.dedent("""

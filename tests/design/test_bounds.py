@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+
 from workbench.design import (
     DesignInfeasibleError,
     FrfFamily,

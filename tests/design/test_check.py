@@ -4,6 +4,7 @@ import functools
 import json
 
 import numpy as np
+
 from workbench.design import check
 from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
 

@@ -3,6 +3,7 @@
 import control
 import numpy as np
 import pytest
+
 from workbench.design import (
     DesignError,
     FrfFamily,

@@ -4,6 +4,7 @@ import io
 
 import numpy as np
 from matplotlib.figure import Figure
+
 from workbench.design import bounds, check, templates
 from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
 from workbench.pipelines import figures_design

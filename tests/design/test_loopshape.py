@@ -6,6 +6,7 @@ import control
 import numpy as np
 import pytest
 from scipy import signal
+
 from workbench.design import (
     STRUCTURES,
     FeedbackCost,

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.design.paper import PAPER_PIDS
 from workbench.design.pid import PidController, PidParamError
 from workbench.rig.base import Controller

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy import signal
+
 from workbench.design import Spec, SpecError, Tracking, Weight, timeresp
 from workbench.design.paper import paper_spec
 

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from scipy import stats
+
 from workbench.ident import Family, IdentDataError, fit_p2, frf_prbs, merge_models, prbs_input
 
 TS = 0.01

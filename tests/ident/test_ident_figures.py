@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+
 from workbench.ident import fit_p2, frf_prbs, prbs_input
 from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.ident import crb_p2, fit_joint, fit_p2, select_structure
 from workbench.ident.process import ProcessModel
 

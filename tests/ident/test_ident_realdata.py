@@ -8,6 +8,7 @@ and the validation (MATLAB ``compare`` default).
 from __future__ import annotations
 
 import pytest
+
 from workbench.ident import fit_p2, select_structure
 from workbench.pipelines.records import read_record
 

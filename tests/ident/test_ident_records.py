@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.io
+
 from workbench.pipelines.records import RecordError, read_record
 
 

@@ -9,6 +9,7 @@ import pytest
 import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.ident import IdentDataError, Structure, discretise
 from workbench.ident.structures import denominator, expm_small, numerator, observable_ss
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+
 from workbench.ident import prbs_input, smooth_force, track_plant
 
 TS = 0.01

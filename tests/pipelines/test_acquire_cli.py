@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+
 from workbench.datasets import Store
 from workbench.pipelines.cli import app
 from workbench.rig import RigParams, SimulatedRig

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from workbench.pipelines.campaign import default_campaign, load_campaign, short_campaign
 from workbench.pipelines.errors import CampaignError
 from workbench.pipelines.scenarios import load_scenarios, paper_scenarios

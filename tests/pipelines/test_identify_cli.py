@@ -71,6 +71,8 @@ def test_family_and_frf_artefacts(paper_identification):
     frf = v.tables["frf"]
     assert set(frf["label"]) == set(models["label"])
     assert (frf["coherence"].between(0, 1)).all()
+    # a constant environment: the recursive estimator flags no drift in any experiment
+    assert not v.tables["consistency"]["drift_detected"].any()
     # the figures of the paper's Figs. 10 and 11 are stored
     assert "fig_frf.png" in v.files and len(v.manifest["figures"]) == 4
     assert v.files["fig_frf.png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

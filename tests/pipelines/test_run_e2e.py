@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
+
 from workbench.datasets import Store
 from workbench.pipelines.cli import app
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from typer.testing import CliRunner
+
 from workbench.datasets import Store
 from workbench.design import controller_dict
 from workbench.design.paper import paper_f, paper_g

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+
 from workbench.rig.base import Recording, Rig, RigError, Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.loop import run_open_loop

@@ -5,6 +5,7 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+
 from workbench.design.pid import PidController
 from workbench.rig.base import Recording, RigParamError
 from workbench.rig.linear import LinearRig

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.rig.base import CHANNEL_UNITS, RigError, RigParamError, Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.loop import run_closed_loop, run_open_loop

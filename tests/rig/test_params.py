@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
+
 from workbench.rig import DEFAULT_TOML_PATH, PARAM_GROUPS, RigParamError, RigParams
 
 FIELDS = dataclasses.fields(RigParams)

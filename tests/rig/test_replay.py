@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from workbench.rig.base import RigError, RigParamError, Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.loop import run_open_loop

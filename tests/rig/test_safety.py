@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+
 from workbench.rig.base import Rig, RigError, RigParamError, SafetyAbort, Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.loop import run_closed_loop, run_open_loop

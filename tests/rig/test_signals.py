@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.rig import SignalError, chirp, ladder, prbs, prbs_info, saw, sine, step
 
 

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from workbench.rig import (
     CHANNEL_UNITS,
     Recording,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from workbench.rig.base import Rig, RigError, RigParamError
 from workbench.rig.params import RigParams
 from workbench.rig.valve import (
