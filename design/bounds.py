@@ -13,9 +13,23 @@ its roots. The bound at a phase is the union over the template (sorted and merge
 consist of several intervals. Tracking (max_q 20log|T| - min_q 20log|T| <= delta, T = L/(1+L)) is
 not quadratic: it is scanned in g over a range that adapts to the template and to delta (from
 60 dB below |L| = 1 for every point, to where 1/|L| is small enough for the spread to fall below
-delta), 1 dB steps where some |L| is within 40 dB of 1 and 4 dB elsewhere, and each sign change
-of spread - delta is refined by Illinois regula falsi to 1e-6 dB on the full template (the scan itself uses
-a decimated template, falling back to the full one wherever the decimated answer is not certain). Phases are wrapped to [-360, 0) deg.
+delta), ``FINE_STEP_DB`` (0.5 dB) steps where some |L| is within 40 dB of 1 and 4 dB elsewhere, and each sign change
+of spread - delta is refined by Illinois regula falsi to 1e-6 dB. Phases are wrapped to
+[-360, 0) deg.
+
+Speed without approximation: the template is put in a k-d order in (phase, log magnitude),
+leaves of ``LEAF_SIZE`` points in groups of ``GROUP_LEAVES`` leaves.
+
+* Tracking: 1/|T| = |1 + 1/L| = |z + g e^{j phi}| / g with z = 1/q, so the spread is
+  20 log10(dmax / dmin) for the extreme distances from -g e^{j phi} to the points z. On the scan
+  grid the sign of spread - delta is first decided from bounding circles and representative
+  points of the groups, then of the leaves (certain bounds on dmin and dmax); only undecided
+  grid points, and every step of the refinement, take the exact extremes, by branch and bound
+  over the circles (exact over the whole template).
+* Quadratic specs: a leaf none of whose points can forbid anything at a phase is skipped (a
+  per-point closed-form test); so is a leaf whose outer interval (a closed-form bound on all its
+  points' intervals) lies inside the union of the intervals of the first point of every leaf;
+  the rest are solved point by point. The union is the same as over every point.
 """
 
 from __future__ import annotations
@@ -27,7 +41,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import pandas as pd
-from scipy.spatial import ConvexHull, QhullError
+
 from workbench.design.errors import DesignInfeasibleError, SpecError
 from workbench.design.templates import Templates
 
@@ -35,6 +49,9 @@ log = logging.getLogger(__name__)
 
 QUADRATIC_SPECS = ("robust_stability", "sensitivity", "input_disturbance", "control_effort")
 MAX_INTERVALS = 12
+#: tracking scan step (dB) where some |L| is within 40 dB of 1; a forbidden tracking region narrower
+#: than this between two scan points can be missed
+FINE_STEP_DB = 0.5
 
 
 @numba.njit(cache=True, inline="always")
@@ -64,122 +81,426 @@ def _emit(out, p, k, max_k, lo, hi):  # pragma: no cover - numba
     return k + 1
 
 
+LEAF_SIZE = 16
+GROUP_LEAVES = 16
+
+
+@numba.njit(cache=True)
+def _kd_leaves(u, v, leaf_size):  # pragma: no cover - numba
+    """A k-d ordering of the points (u, v): median splits along the wider axis down to leaves
+    of at most ``leaf_size`` points. Returns the permutation and the leaf starts (with n at the
+    end); consecutive leaves are neighbours in the tree (depth-first order)."""
+    n = u.shape[0]
+    perm = np.arange(n)
+    starts = np.empty(n + 1, dtype=np.int64)
+    n_leaves = 0
+    stack_s = np.empty(2 * n + 2, dtype=np.int64)
+    stack_e = np.empty(2 * n + 2, dtype=np.int64)
+    top = 0
+    stack_s[0] = 0
+    stack_e[0] = n
+    top = 1
+    while top > 0:
+        top -= 1
+        s = stack_s[top]
+        e = stack_e[top]
+        if e - s <= leaf_size:
+            starts[n_leaves] = s
+            n_leaves += 1
+            continue
+        seg = perm[s:e].copy()
+        us = u[seg]
+        vs = v[seg]
+        key = us if us.max() - us.min() >= vs.max() - vs.min() else vs
+        perm[s:e] = seg[np.argsort(key)]
+        mid = s + (e - s) // 2
+        stack_s[top] = mid          # right half after the left one: depth-first, left to right
+        stack_e[top] = e
+        stack_s[top + 1] = s
+        stack_e[top + 1] = mid
+        top += 2
+    starts[n_leaves] = n
+    return perm, starts[:n_leaves + 1]
+
+
+@numba.njit(cache=True)
+def _circles(x, y, starts):  # pragma: no cover - numba
+    """Bounding circles (centre, radius) of the point ranges starts[k]:starts[k+1]; the radius is
+    inflated by a relative 1e-9 so that pruning with it is safe under rounding."""
+    m = starts.shape[0] - 1
+    cx = np.empty(m)
+    cy = np.empty(m)
+    rr = np.empty(m)
+    for k in range(m):
+        a = starts[k]
+        b = starts[k + 1]
+        sx = 0.0
+        sy = 0.0
+        for i in range(a, b):
+            sx += x[i]
+            sy += y[i]
+        cx[k] = sx / (b - a)
+        cy[k] = sy / (b - a)
+        r2 = 0.0
+        for i in range(a, b):
+            d2 = (x[i] - cx[k]) ** 2 + (y[i] - cy[k]) ** 2
+            r2 = max(r2, d2)
+        rr[k] = math.sqrt(r2) * (1 + 1e-9) + 1e-9 * (abs(cx[k]) + abs(cy[k])) + 1e-300
+    return cx, cy, rr
+
+
+@numba.njit(cache=True)
+def _quad_leaf_data(A, beta, C, theta, starts):  # pragma: no cover - numba
+    """Per point range starts[k]:starts[k+1] (a leaf or a group) of the per-point quadratics
+    A g^2 - beta kappa g + C (kappa = -cos(phi + theta), beta > 0): the kind of its points, their
+    angle range (unwrapped about the first point) and the extremes of e = 2C/beta, h = beta/(2A),
+    t^2 = 4AC/beta^2 over them. With R(kappa) the forbidden g > 0 of one point are exactly
+
+    * kind 0 (A > 0, C > 0): (e / R, h R), R = kappa + sqrt(kappa^2 - t^2), only if kappa > t;
+    * kind 1 (A > 0, C <= 0): [0, h R), R = kappa + sqrt(kappa^2 - t^2) (t^2 <= 0);
+    * kind 2 (A < 0, C > 0): (e / R, inf), R = kappa + sqrt(kappa^2 - t^2) (t^2 < 0),
+
+    monotone in kappa, h, e and t^2, so the largest kappa over the angle range gives an outer
+    interval for the whole range. A range mixing kinds, with any other point (A ~ 0, both < 0,
+    beta <= 0) or spanning more than pi has kind -1 (solved point by point, always)."""
+    m = starts.shape[0] - 1
+    kind = np.full(m, -2, dtype=np.int64)
+    th_lo = np.empty(m)
+    th_hi = np.empty(m)
+    t2_min = np.full(m, np.inf)
+    t2_max = np.full(m, -np.inf)
+    h_max = np.zeros(m)
+    e_min = np.full(m, np.inf)
+    for k in range(m):
+        a = starts[k]
+        ref = theta[a]
+        lo = 0.0
+        hi = 0.0
+        for i in range(a, starts[k + 1]):
+            d = (theta[i] - ref + math.pi) % (2 * math.pi) - math.pi
+            lo = min(lo, d)
+            hi = max(hi, d)
+            scale = abs(A[i]) + abs(beta[i]) + abs(C[i])
+            if beta[i] <= 0 or abs(A[i]) <= 1e-12 * scale:
+                kd = -1
+            elif A[i] > 0:
+                kd = 0 if C[i] > 1e-12 * scale else 1
+            else:
+                kd = 2 if C[i] > 1e-12 * scale else -1
+            if kind[k] == -2:
+                kind[k] = kd
+            elif kind[k] != kd:
+                kind[k] = -1
+            if kd >= 0:
+                t2 = 4.0 * A[i] * C[i] / (beta[i] * beta[i])
+                t2_min[k] = min(t2_min[k], t2)
+                t2_max[k] = max(t2_max[k], t2)
+                h_max[k] = max(h_max[k], beta[i] / (2.0 * A[i]))
+                e_min[k] = min(e_min[k], 2.0 * C[i] / beta[i])
+        th_lo[k] = ref + lo
+        th_hi[k] = ref + hi
+        if hi - lo > math.pi:
+            kind[k] = -1
+    return kind, th_lo, th_hi, t2_min, t2_max, h_max, e_min
+
+
+@numba.njit(cache=True, inline="always")
+def _kappa_max(phi, lo, hi):  # pragma: no cover - numba
+    # largest -cos over [phi + lo, phi + hi] (hi - lo <= pi): 1 if an odd multiple of pi is inside
+    x = math.pi - phi - lo
+    x -= 2 * math.pi * math.floor(x / (2 * math.pi))
+    if x <= hi - lo:
+        return 1.0
+    return -min(math.cos(phi + lo), math.cos(phi + hi))
+
+
+@numba.njit(cache=True, inline="always")
+def _solve_push(a, b, c, lo, hi, m):  # pragma: no cover - numba
+    # push the g > 0 where a g^2 + b g + c < 0 (exact roots)
+    scale = abs(a) + abs(b) + abs(c)
+    if abs(a) <= 1e-14 * scale:
+        if b > 0:
+            r = -c / b
+            if r > 0:
+                m = _push(lo, hi, m, 0.0, r)
+        elif b < 0:
+            m = _push(lo, hi, m, max(0.0, -c / b), np.inf)
+        elif c < 0:
+            m = _push(lo, hi, m, 0.0, np.inf)
+        return m
+    disc = b * b - 4 * a * c
+    if disc <= 0:
+        if a < 0:
+            m = _push(lo, hi, m, 0.0, np.inf)
+        return m
+    sq = math.sqrt(disc)
+    qq = -0.5 * (b + sq) if b >= 0 else -0.5 * (b - sq)
+    r1 = qq / a
+    r2 = c / qq if qq != 0 else r1
+    g1 = min(r1, r2)
+    g2 = max(r1, r2)
+    if a > 0:
+        if g2 > 0:
+            m = _push(lo, hi, m, max(g1, 0.0), g2)
+    else:
+        if g1 > 0:
+            m = _push(lo, hi, m, 0.0, g1)
+        m = _push(lo, hi, m, max(g2, 0.0), np.inf)
+    return m
+
+
+@numba.njit(cache=True, inline="always")
+def _sort_merge(lo, hi, m, out_lo, out_hi, factor):  # pragma: no cover - numba
+    # union of the m intervals (lo, hi), gaps up to the relative ``factor`` closed; returns count
+    order = np.argsort(lo[:m])
+    k = 0
+    cur_lo = lo[order[0]]
+    cur_hi = hi[order[0]]
+    for j in range(1, m):
+        idx = order[j]
+        if lo[idx] <= cur_hi * factor:
+            if hi[idx] > cur_hi:
+                cur_hi = hi[idx]
+        else:
+            out_lo[k] = cur_lo
+            out_hi[k] = cur_hi
+            k += 1
+            cur_lo = lo[idx]
+            cur_hi = hi[idx]
+    out_lo[k] = cur_lo
+    out_hi[k] = cur_hi
+    return k + 1
+
+
 @numba.njit(parallel=True, cache=True)
-def _quad_kernel(A, beta, C, theta, phases_rad, max_k, merge_factor):  # pragma: no cover - numba
+def _quad_kernel(A, beta, C, ct, st, starts, gstarts, leaf, group, phases_rad, max_k,
+                 merge_factor):  # pragma: no cover - numba
+    # Points in leaf order (see _quad_leaf_data). Per phase: skip the groups and leaves of kind
+    # 0 none of whose points can forbid anything (kappa_max < t_min); solve the first point of
+    # every other leaf (its "representative"); then skip every leaf whose outer interval lies
+    # inside the union of the representatives' intervals -- its points cannot change the union
+    # -- and solve the others point by point. The union of all that is the exact union over the
+    # template.
+    kind, th_lo, th_hi, t2_min, t2_max, h_max, e_min = leaf
+    gkind, gth_lo, gth_hi, gt2_min, _, _, _ = group
     n_ph = phases_rad.shape[0]
     n = A.shape[0]
+    n_leaves = starts.shape[0] - 1
+    n_groups = gstarts.shape[0] - 1
     out = np.full((n_ph, max_k, 2), np.nan)
     count = np.zeros(n_ph, dtype=np.int64)
     for p in numba.prange(n_ph):
+        phi = phases_rad[p]
+        cphi = math.cos(phi)
+        sphi = math.sin(phi)
+        kap = np.empty(n_leaves)
+        act = np.zeros(n_leaves, dtype=np.bool_)
         lo = np.empty(2 * n)
         hi = np.empty(2 * n)
         m = 0
-        for i in range(n):
-            a = A[i]
-            b = beta[i] * math.cos(phases_rad[p] + theta[i])
-            c = C[i]
-            scale = abs(a) + abs(b) + abs(c)
-            if abs(a) <= 1e-14 * scale:
-                if b > 0:
-                    r = -c / b
-                    if r > 0:
-                        m = _push(lo, hi, m, 0.0, r)
-                elif b < 0:
-                    m = _push(lo, hi, m, max(0.0, -c / b), np.inf)
-                elif c < 0:
-                    m = _push(lo, hi, m, 0.0, np.inf)
+        n_act = 0
+        for gi in range(n_groups):
+            if gkind[gi] == 0 and _kappa_max(phi, gth_lo[gi], gth_hi[gi]) ** 2 < gt2_min[gi] - 1e-12 \
+                    and _kappa_max(phi, gth_lo[gi], gth_hi[gi]) < 1.0:
                 continue
-            disc = b * b - 4 * a * c
-            if disc <= 0:
-                if a < 0:
-                    m = _push(lo, hi, m, 0.0, np.inf)
+            for lf in range(gstarts[gi], gstarts[gi + 1]):
+                if kind[lf] >= 0:
+                    kap[lf] = _kappa_max(phi, th_lo[lf], th_hi[lf])
+                    if kind[lf] == 0 and (kap[lf] <= 0 or kap[lf] ** 2 < t2_min[lf] - 1e-12):
+                        continue
+                act[lf] = True
+                n_act += 1
+                i = starts[lf]
+                m = _solve_push(A[i], beta[i] * (cphi * ct[i] - sphi * st[i]), C[i], lo, hi, m)
+        if n_act == 0:
+            continue
+        nu = 0
+        u_lo = np.empty(max(m, 1))
+        u_hi = np.empty(max(m, 1))
+        if m > 0:
+            nu = _sort_merge(lo, hi, m, u_lo, u_hi, 1.0)
+        for lf in range(n_leaves):
+            if not act[lf]:
                 continue
-            sq = math.sqrt(disc)
-            qq = -0.5 * (b + sq) if b >= 0 else -0.5 * (b - sq)
-            r1 = qq / a
-            r2 = c / qq if qq != 0 else r1
-            g1 = min(r1, r2)
-            g2 = max(r1, r2)
-            if a > 0:
-                if g2 > 0:
-                    m = _push(lo, hi, m, max(g1, 0.0), g2)
-            else:
-                if g1 > 0:
-                    m = _push(lo, hi, m, 0.0, g1)
-                m = _push(lo, hi, m, max(g2, 0.0), np.inf)
+            kd = kind[lf]
+            if kd >= 0 and nu > 0:
+                kp = min(kap[lf] + 1e-12, 1.0)
+                if kd == 0:
+                    root = kp + math.sqrt(max(kp * kp - t2_min[lf] + 1e-12, 0.0))
+                    o_lo = e_min[lf] / root * (1 - 1e-9)
+                    o_hi = h_max[lf] * root * (1 + 1e-9)
+                elif kd == 1:
+                    root = kp + math.sqrt(kp * kp - t2_min[lf] + 1e-12)
+                    o_lo = 0.0
+                    o_hi = h_max[lf] * root * (1 + 1e-9)
+                else:
+                    root = kp + math.sqrt(kp * kp - t2_min[lf] + 1e-12)
+                    o_lo = e_min[lf] / root * (1 - 1e-9) if root > 0 else 0.0
+                    o_hi = np.inf
+                covered = False
+                for j in range(nu):
+                    if u_lo[j] <= o_lo and o_hi <= u_hi[j]:
+                        covered = True
+                        break
+                if covered:
+                    continue
+            for i in range(starts[lf] + 1, starts[lf + 1]):
+                m = _solve_push(A[i], beta[i] * (cphi * ct[i] - sphi * st[i]), C[i], lo, hi, m)
         if m == 0:
             continue
-        order = np.argsort(lo[:m])
-        k = 0
-        cur_lo = lo[order[0]]
-        cur_hi = hi[order[0]]
-        for j in range(1, m):
-            idx = order[j]
-            if lo[idx] <= cur_hi * merge_factor:
-                if hi[idx] > cur_hi:
-                    cur_hi = hi[idx]
-            else:
-                k = _emit(out, p, k, max_k, cur_lo, cur_hi)
-                cur_lo = lo[idx]
-                cur_hi = hi[idx]
-        k = _emit(out, p, k, max_k, cur_lo, cur_hi)
-        count[p] = k
+        k_lo = np.empty(m)
+        k_hi = np.empty(m)
+        k = _sort_merge(lo, hi, m, k_lo, k_hi, merge_factor)
+        kk = 0
+        for j in range(k):
+            kk = _emit(out, p, kk, max_k, k_lo[j], k_hi[j])
+        count[p] = kk
     return out, count
 
 
-@numba.njit(cache=True, fastmath=True)
-def _spread_db(rho, cth, gdb):  # pragma: no cover - numba
-    # 1/|T|^2 = u^2 + 2 c u + 1 with u = 1/|L| = rho / g: no division per point
-    ginv = 10.0 ** (-gdb / 20.0)
-    vmax = 0.0
-    vmin = np.inf
-    for i in range(rho.shape[0]):
-        u = rho[i] * ginv
-        v = u * (u + 2.0 * cth[i]) + 1.0
-        vmax = max(vmax, v)
-        vmin = min(vmin, v)
-    return 10.0 * math.log10(vmax / vmin)
+@numba.njit(cache=True)
+def _extreme_distances(px, py, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts, glo, ghi):  # pragma: no cover - numba
+    """Exact (min, max) distance from (px, py) to the points (x, y), by branch and bound over
+    groups of leaves and leaves (bounding circles); ``glo``, ``ghi``: scratch of n_groups."""
+    n_g = gcx.shape[0]
+    best_g_lo = 0
+    best_g_hi = 0
+    for g in range(n_g):
+        d = math.sqrt((px - gcx[g]) ** 2 + (py - gcy[g]) ** 2)
+        glo[g] = d - gr[g]
+        ghi[g] = d + gr[g]
+        if glo[g] < glo[best_g_lo]:
+            best_g_lo = g
+        if ghi[g] > ghi[best_g_hi]:
+            best_g_hi = g
+    dmin2 = np.inf
+    dmax2 = 0.0
+    dmin = np.inf
+    dmax = 0.0
+    for pass_ in range(n_g + 2):
+        if pass_ == 0:
+            g = best_g_lo
+        elif pass_ == 1:
+            g = best_g_hi
+            if g == best_g_lo:
+                continue
+        else:
+            g = pass_ - 2
+            if g == best_g_lo or g == best_g_hi:
+                continue
+        if glo[g] >= dmin and ghi[g] <= dmax:
+            continue
+        for lf in range(gstarts[g], gstarts[g + 1]):
+            d = math.sqrt((px - lcx[lf]) ** 2 + (py - lcy[lf]) ** 2)
+            if d - lr[lf] >= dmin and d + lr[lf] <= dmax:
+                continue
+            for i in range(starts[lf], starts[lf + 1]):
+                d2 = (px - x[i]) ** 2 + (py - y[i]) ** 2
+                if d2 < dmin2:
+                    dmin2 = d2
+                if d2 > dmax2:
+                    dmax2 = d2
+            dmin = math.sqrt(dmin2)
+            dmax = math.sqrt(dmax2)
+    return dmin, dmax
+
+
+@numba.njit(cache=True, inline="always")
+def _spread_at(gdb, cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts, glo, ghi):  # pragma: no cover - numba
+    # 1/|T| = |1 + 1/L| = |z + g e^{j phi}| / g with z = 1/q: the spread of 20 log|T| over the
+    # template is 20 log10(dmax / dmin), the extreme distances from -g e^{j phi} to the z's
+    g = 10.0 ** (gdb / 20.0)
+    dmin, dmax = _extreme_distances(-g * cphi, -g * sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts,
+                                    glo, ghi)
+    if dmin <= 0.0:
+        return np.inf
+    return 20.0 * math.log10(dmax / dmin)
+
+
+@numba.njit(cache=True)
+def _scan_sign(gdb, cphi, sphi, thr, x, y, lcx, lcy, lr, gcx, gcy, gr, gpts, starts, gstarts):  # pragma: no cover - numba
+    # +1 / -1 when the sign of spread - delta (thr = 10^(delta/20) on dmax/dmin) is certain
+    # from bounding circles (dmin >= min(d - r), dmax <= max(d + r)) and representative points
+    # (dmin <= min d_rep, dmax >= max d_rep) of the groups, then of the leaves; 0 when not
+    g = 10.0 ** (gdb / 20.0)
+    px = -g * cphi
+    py = -g * sphi
+    lo_min = np.inf
+    hi_max = 0.0
+    rep_min = np.inf
+    rep_max = 0.0
+    for k in range(gcx.shape[0]):
+        d = math.sqrt((px - gcx[k]) ** 2 + (py - gcy[k]) ** 2)
+        lo_min = min(lo_min, d - gr[k])
+        hi_max = max(hi_max, d + gr[k])
+        i = gpts[k]
+        dr = math.sqrt((px - x[i]) ** 2 + (py - y[i]) ** 2)
+        rep_min = min(rep_min, dr)
+        rep_max = max(rep_max, dr)
+    if lo_min > 0 and hi_max < thr * lo_min * (1 - 1e-12):
+        return -1
+    if rep_max > thr * rep_min * (1 + 1e-12):
+        return 1
+    lo_min = np.inf
+    hi_max = 0.0
+    for lf in range(lcx.shape[0]):
+        d = math.sqrt((px - lcx[lf]) ** 2 + (py - lcy[lf]) ** 2)
+        lo_min = min(lo_min, d - lr[lf])
+        hi_max = max(hi_max, d + lr[lf])
+        i = starts[lf]
+        dr = math.sqrt((px - x[i]) ** 2 + (py - y[i]) ** 2)
+        rep_min = min(rep_min, dr)
+        rep_max = max(rep_max, dr)
+    if lo_min > 0 and hi_max < thr * lo_min * (1 - 1e-12):
+        return -1
+    if rep_max > thr * rep_min * (1 + 1e-12):
+        return 1
+    return 0
 
 
 @numba.njit(parallel=True, cache=True)
-def _tracking_kernel(rho, theta, rhod, thd, phases_rad, gdb_grid, delta_db, max_k):  # pragma: no cover - numba
-    # Scan with the decimated template (rd, thd); a decimated spread can only be smaller than the full one,
-    # so a decimated "forbidden" is certain; a decimated "allowed" is accepted only with a margin
-    # (1.5 x spread < delta), otherwise the full template decides. Every sign change is
-    # then refined on the full template.
+def _tracking_kernel(x, y, starts, gstarts, phases_rad, gdb_grid, delta_db, max_k):  # pragma: no cover - numba
+    # Scan spread - delta on the grid (exact on the whole template: extreme distances by branch
+    # and bound), then refine every sign change by Illinois (modified regula falsi) to 1e-6 dB.
     n_ph = phases_rad.shape[0]
     n_g = gdb_grid.shape[0]
-    n = rho.shape[0]
+    lcx, lcy, lr = _circles(x, y, starts)
+    gpts = starts[gstarts]
+    gcx, gcy, gr = _circles(x, y, gpts)
+    thr = 10.0 ** (delta_db / 20.0)
     out = np.full((n_ph, max_k, 2), np.nan)
     count = np.zeros(n_ph, dtype=np.int64)
     for p in numba.prange(n_ph):
-        cth = np.empty(n)
-        for i in range(n):
-            cth[i] = math.cos(phases_rad[p] + theta[i])
-        cthd = np.empty(rhod.shape[0])
-        for i in range(rhod.shape[0]):
-            cthd[i] = math.cos(phases_rad[p] + thd[i])
+        cphi = math.cos(phases_rad[p])
+        sphi = math.sin(phases_rad[p])
+        glo = np.empty(gcx.shape[0])
+        ghi = np.empty(gcx.shape[0])
         f = np.empty(n_g)
+        exact = np.zeros(n_g, dtype=np.bool_)
         for j in range(n_g):
-            sd = _spread_db(rhod, cthd, gdb_grid[j])
-            if sd <= delta_db and 1.5 * sd >= delta_db:
-                f[j] = _spread_db(rho, cth, gdb_grid[j]) - delta_db
+            sgn = _scan_sign(gdb_grid[j], cphi, sphi, thr, x, y, lcx, lcy, lr, gcx, gcy, gr, gpts, starts, gstarts)
+            if sgn != 0:
+                f[j] = sgn
             else:
-                f[j] = sd - delta_db
+                f[j] = _spread_at(gdb_grid[j], cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts,
+                                  glo, ghi) - delta_db
+                exact[j] = True
         k = 0
         inside = f[0] > 0
         start = -np.inf
         for j in range(1, n_g):
             now = f[j] > 0
             if now != inside:
-                # Illinois (modified regula falsi) on the full template, to 1e-6 dB
                 a = gdb_grid[j - 1]
                 b = gdb_grid[j]
                 fa = f[j - 1]
                 fb = f[j]
-                if (fa > 0) == (fb > 0) or fa == fb:
-                    fa = _spread_db(rho, cth, a) - delta_db
-                    fb = _spread_db(rho, cth, b) - delta_db
+                if not exact[j - 1]:
+                    fa = _spread_at(a, cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts, glo, ghi) - delta_db
+                if not exact[j]:
+                    fb = _spread_at(b, cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts, glo, ghi) - delta_db
+                fm = fb
+                mid = b
                 side = 0
                 for _ in range(60):
                     if b - a < 1e-6 or fa == fb:
@@ -187,7 +508,8 @@ def _tracking_kernel(rho, theta, rhod, thd, phases_rad, gdb_grid, delta_db, max_
                     mid = b - fb * (b - a) / (fb - fa)
                     if not (a < mid < b):
                         mid = 0.5 * (a + b)
-                    fm = _spread_db(rho, cth, mid) - delta_db
+                    fm = _spread_at(mid, cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts,
+                                    glo, ghi) - delta_db
                     if (fm > 0) == (fb > 0):
                         b = mid
                         fb = fm
@@ -235,19 +557,14 @@ def _to_db(x: np.ndarray) -> np.ndarray:
         return 20 * np.log10(x)
 
 
-def _decimated(q: np.ndarray, n_target: int) -> np.ndarray:
-    """Indices of a decimated template: the hull vertices in (phase, log magnitude), the points of
-    extreme phase and magnitude, and an even subsample of the rest."""
-    x = np.stack([np.angle(q), np.log(np.abs(q))], axis=1)
-    keep = [np.argmin(x[:, 0]), np.argmax(x[:, 0]), np.argmin(x[:, 1]), np.argmax(x[:, 1])]
-    span = np.ptp(x, axis=0)
-    if len(q) > 3 and np.all(span > 1e-12):
-        try:
-            keep.extend(ConvexHull(x / span).vertices)
-        except QhullError:
-            pass
-    step = max(1, len(q) // n_target)
-    return np.unique(np.concatenate([np.asarray(keep, dtype=int), np.arange(0, len(q), step)]))
+def _leaf_order(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A k-d ordering of the template in (phase rad, ln magnitude) (so leaves are compact in the
+    Nichols plane and in the 1/q plane): permutation, leaf starts, and the leaf indices at which
+    groups of ``GROUP_LEAVES`` leaves start (with the leaf count at the end)."""
+    perm, starts = _kd_leaves(np.angle(q), np.log(np.abs(q)), LEAF_SIZE)
+    n_leaves = len(starts) - 1
+    gstarts = np.r_[np.arange(0, n_leaves, GROUP_LEAVES), n_leaves]
+    return perm, starts, gstarts
 
 
 def _tracking_grid(r_db: np.ndarray, delta_db: float) -> np.ndarray:
@@ -255,7 +572,7 @@ def _tracking_grid(r_db: np.ndarray, delta_db: float) -> np.ndarray:
     hi = -r_db.min() + 20 * math.log10(17.4 / max(delta_db, 1e-12)) + 6.0
     hi = max(hi, -r_db.min() + 40.0)
     fine_lo, fine_hi = -r_db.max() - 40.0, -r_db.min() + 40.0
-    parts = [np.arange(lo, fine_lo, 4.0), np.arange(fine_lo, fine_hi, 1.0), np.arange(fine_hi, hi + 4.0, 4.0)]
+    parts = [np.arange(lo, fine_lo, 4.0), np.arange(fine_lo, fine_hi, FINE_STEP_DB), np.arange(fine_hi, hi + 4.0, 4.0)]
     return np.unique(np.concatenate(parts))
 
 
@@ -360,12 +677,13 @@ def bounds(templates: Templates, spec, *, phase_step_deg: float = 0.5, specs: tu
     ph_rad = np.radians(phases)
     w = templates.omegas_rad_s
     q_all = templates.ratio()
-    theta_all = np.angle(q_all)
+    order = [_leaf_order(q_all[i]) for i in range(len(w))]
     out: dict[str, np.ndarray] = {}
     for name in names:
         arr = np.full((len(w), len(phases), MAX_INTERVALS, 2), np.nan)
         for i, om in enumerate(w):
-            q = q_all[i]
+            perm, starts, gstarts = order[i]
+            q = q_all[i][perm]
             if name == "tracking":
                 delta = float(spec.tracking.delta_db(np.array([om]))[0])
                 if delta < 0:
@@ -374,15 +692,19 @@ def bounds(templates: Templates, spec, *, phase_step_deg: float = 0.5, specs: tu
                         spec="tracking", omega_rad_s=om)
                 r_db = 20 * np.log10(np.abs(q))
                 grid = _tracking_grid(r_db, delta)
-                sub = _decimated(q, 400)
-                iv, cnt = _tracking_kernel(1.0 / np.abs(q), theta_all[i], 1.0 / np.abs(q[sub]), theta_all[i][sub], ph_rad,
-                                           grid, delta, MAX_INTERVALS)
+                z = 1.0 / q
+                iv, cnt = _tracking_kernel(np.ascontiguousarray(z.real), np.ascontiguousarray(z.imag), starts, gstarts,
+                                           ph_rad, grid, delta, MAX_INTERVALS)
                 arr[i] = iv
             else:
                 wm = float(spec.weight_mag(name, np.array([om]))[0])
-                A, beta, C = quadratic_coefficients(name, wm, q, np.abs(templates.response[i]),
+                A, beta, C = quadratic_coefficients(name, wm, q, np.abs(templates.response[i][perm]),
                                                     float(np.abs(templates.nominal_response[i])))
-                iv, cnt = _quad_kernel(A, beta, C, theta_all[i], ph_rad, MAX_INTERVALS, merge_factor)
+                theta = np.angle(q)
+                iv, cnt = _quad_kernel(A, beta, C, np.cos(theta), np.sin(theta), starts, gstarts,
+                                       _quad_leaf_data(A, beta, C, theta, starts),
+                                       _quad_leaf_data(A, beta, C, theta, starts[gstarts]),
+                                       ph_rad, MAX_INTERVALS, merge_factor)
                 arr[i] = _to_db(iv)
             if np.any(cnt > MAX_INTERVALS):
                 log.info("%s at %g rad/s: more than %d intervals at some phase; the last one was widened "

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+
 from workbench.design.errors import SpecError
 
 
@@ -101,6 +102,9 @@ class QftController:
     ``g_discrete``: the controller (duty per N); ``f_discrete``: the prefilter (or None);
     ``duty_limits``: (lo, hi); ``anti_windup``: observer form (module docstring) or plain;
     ``aw_pole``: the root replacing the integrator in A_aw (default exp(-ts / 0.05 s)).
+    After each :meth:`step`, ``duty_unsat`` is the unsaturated output v of that sample (the
+    returned duty is its clipped value) and ``saturated`` tells whether they differ; after
+    :meth:`reset` it is the clipped initial duty.
     """
 
     def __init__(self, g_discrete: DiscreteFilter, f_discrete: DiscreteFilter | None = None, *,
@@ -137,6 +141,7 @@ class QftController:
         self._r = np.zeros(len(self._fb))
         self._rf = np.zeros(len(self._fa))
         self.saturated = False
+        self.duty_unsat = 0.0
 
     @property
     def ts_s(self) -> float:
@@ -153,6 +158,7 @@ class QftController:
         self._u[:] = u0c
         self._v[:] = u0c
         self.saturated = False
+        self.duty_unsat = u0c
 
     def step(self, r_n: float, y_n: float) -> float:
         """One sample: set-point and measured force (N) -> saturated duty."""
@@ -168,6 +174,7 @@ class QftController:
              + float(np.dot(self._c[1:], self._u[1:] - self._v[1:])))
         u = min(max(v, self.duty_limits[0]), self.duty_limits[1])
         self.saturated = u != v
+        self.duty_unsat = v
         self._v[0] = v
         self._u[0] = u
         return u

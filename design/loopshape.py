@@ -28,6 +28,7 @@ import control
 import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
+
 from workbench.design.bounds import Bounds, merge_bounds
 from workbench.design.bounds import bounds as compute_bounds
 from workbench.design.check import CheckReport, check, tf_coeffs
@@ -514,7 +515,9 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
     log-spaced frequencies between the design frequencies get robust-stability and the other
     single-plant bounds as well (tracking only at the design frequencies, plus at any frequency
     where the check failed). ``method="de"`` runs ``scipy.optimize.differential_evolution`` on the
-    same structure and cost, with the gain as one more variable (for comparison); ``method="es"``
+    same structure and cost, with the gain as one more variable (for comparison; ``de_options``
+    go to scipy, plus ``target_cost`` and ``time_budget_s`` to stop early, and the per-generation
+    best is returned in ``extra["de_trace"]`` as (s, objective, evaluations)); ``method="es"``
     replaces Nelder-Mead by a batched (vectorised) evolution strategy (faster, a little costlier).
     ``min_decay_rate_1_s``: the closed-loop poles of the nominal plant and of the corners of the
     box must have Re s < -this (a settling-time intent the frequency-domain bounds do not capture).
@@ -543,6 +546,7 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
             tpl = compute_templates(family, extra, n_edge=80, n_interior=50, max_refine=0)
             bnd = merge_bounds(bnd, compute_bounds(tpl, spec, specs=quad, phase_step_deg=float(bounds.phases_deg[1] - bounds.phases_deg[0])))
     x_best = None
+    de_trace: list = []
     search_s = 0.0
     n_evals = 0
     report = None
@@ -556,8 +560,9 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
             f_best, k_db = prob.evaluate(x_best)
         elif method == "de":
             t_s = time.perf_counter()
-            x_best, f_best, k_db = _de(prob, seed, de_options or {})
+            x_best, f_best, k_db, trace = _de(prob, seed, de_options or {})
             search_s += time.perf_counter() - t_s
+            de_trace = de_trace + [(t + search_s - trace[-1][0], f, n) for t, f, n in trace]
         else:
             t_s = time.perf_counter()
             x_best, f_best = _search(prob, seed, n_init, n_starts, maxfev, x_best)
@@ -586,11 +591,18 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
     return LoopshapeResult(G=G, structure=st.name, gain=float(10 ** (k_db / 20)), shape=sp, cost=cost, hf_gain=hf,
                            check=report, bounds_omegas_rad_s=tuple(float(v) for v in bnd.omegas_rad_s),
                            n_evals=n_evals, elapsed_s=time.perf_counter() - t0, rounds=rounds, method=method,
-                           extra={"search_s": search_s, "min_decay_rate_1_s": min_decay_rate_1_s})
+                           extra={"search_s": search_s, "min_decay_rate_1_s": min_decay_rate_1_s,
+                                  **({"de_trace": de_trace} if method == "de" else {})})
 
 
 def _de(prob: _Problem, seed: int, options: dict):
-    """Differential evolution over (shape, log gain) with the same bounds test and cost."""
+    """Differential evolution over (shape, log gain) with the same bounds test and cost.
+
+    ``options`` go to ``scipy.optimize.differential_evolution`` (scipy's defaults otherwise:
+    popsize 15, maxiter 1000, tol 0.01, polish), except ``target_cost`` (stop at the first
+    generation whose best cost is <= it) and ``time_budget_s`` (stop at the first generation
+    after that much time). Returns (x, objective, gain_db or None, trace) with ``trace`` a list of
+    (seconds since the start, best objective, evaluations so far) per generation."""
     k_lo, k_hi = -120.0, 60.0
 
     def obj(z):
@@ -609,10 +621,25 @@ def _de(prob: _Problem, seed: int, options: dict):
         return prob.cost(num, den)[0]
 
     bnds = list(zip(np.r_[prob.lo, k_lo], np.r_[prob.hi, k_hi], strict=True))
-    opts = {"seed": seed}  # scipy's defaults otherwise (popsize 15, maxiter 1000, tol 0.01, polish)
+    opts = {"seed": seed}
     opts.update(options)
-    res = optimize.differential_evolution(obj, bnds, **opts)
+    target = opts.pop("target_cost", None)
+    budget = opts.pop("time_budget_s", None)
+    user_cb = opts.pop("callback", None)
+    trace: list[tuple[float, float, int]] = []
+    t0 = time.perf_counter()
+
+    def callback(intermediate_result):
+        t = time.perf_counter() - t0
+        trace.append((t, float(intermediate_result.fun), prob.n_evals))
+        if user_cb is not None and user_cb(intermediate_result):
+            return True
+        return bool((target is not None and intermediate_result.fun <= target)
+                    or (budget is not None and t >= budget))
+
+    res = optimize.differential_evolution(obj, bnds, callback=callback, **opts)
+    trace.append((time.perf_counter() - t0, float(res.fun), prob.n_evals))
     z = res.x
     if res.fun >= 1e3:
-        return z[:-1], float(res.fun), None
-    return z[:-1], float(res.fun), float(z[-1])
+        return z[:-1], float(res.fun), None, trace
+    return z[:-1], float(res.fun), float(z[-1]), trace

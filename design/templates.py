@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+
 from workbench.design.errors import SpecError
 
 log = logging.getLogger(__name__)

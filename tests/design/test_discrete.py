@@ -6,6 +6,7 @@ import control
 import numpy as np
 import pytest
 from scipy import signal
+
 from workbench.design import QftController, SpecError, controller_dict, discretise, filter_from_dict
 from workbench.design.paper import paper_f, paper_g
 from workbench.rig.base import Controller
@@ -97,3 +98,32 @@ def test_anti_windup_prevents_windup_overshoot():
     assert os_plain > 0.1                              # the plain realisation winds up
     assert os_aw < 0.02                                # the anti-windup one does not
     assert abs(y_aw[-1] - r) / r < 0.01                # and still reaches the set-point
+
+
+def test_duty_unsat_is_the_unclipped_output():
+    # without anti-windup the unsaturated output is exactly the linear filter of the error,
+    # whatever the clipping; the returned duty is its clipped value
+    g = discretise(paper_g(), 0.01)
+    _, y = _linear_signals(n=2000, seed=3)
+    y = 400.0 * y
+    lim = (-0.2, 0.3)
+    c = QftController(g, None, duty_limits=lim, anti_windup=False)
+    c.reset(0.0, 0.0, 0.9)
+    assert c.duty_unsat == lim[1]          # the clipped initial duty
+    c.reset(0.0, 0.0, 0.0)
+    u, v = [], []
+    for yk in y:
+        u.append(c.step(0.0, yk))
+        v.append(c.duty_unsat)
+        assert c.saturated == (u[-1] != v[-1])
+    u, v = np.array(u), np.array(v)
+    ref = signal.lfilter(g.b, g.a, -y)
+    assert np.max(np.abs(v - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
+    assert np.array_equal(u, np.clip(v, *lim))
+    assert np.any(v > lim[1]) and np.any(v < lim[0])   # it did saturate on both sides
+    # with anti-windup, duty_unsat is still the v that was clipped into the returned duty
+    c = QftController(g, None, duty_limits=lim, anti_windup=True)
+    c.reset(0.0, 0.0, 0.0)
+    for yk in y[:300]:
+        uk = c.step(0.0, yk)
+        assert uk == min(max(c.duty_unsat, lim[0]), lim[1])
