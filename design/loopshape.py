@@ -8,6 +8,10 @@ shape's magnitude: the union over frequencies is merged and the lowest admissibl
 ``margin_db``) whose nominal closed loop is stable is taken (the cost grows with k). The search
 is over the shape only: a scrambled Sobol sample (seeded) of the parameter box, then Nelder-Mead
 (restarted from its result) from the best few distinct points. Infeasible shapes score 1e3 plus the least total violation (dB) over k.
+``method="fast"`` (opt-in) does the same search fully vectorised: every candidate batch is
+tested against a compact copy of the bound tables at once, the cost is taken on a coarse grid,
+many evolution strategies run side by side, and Nelder-Mead on the exact objective polishes the
+best (see :data:`FAST_DEFAULTS`).
 
 Cost of feedback: the RMS gain from white sensor noise to duty of the controller discretised by
 Tustin at ``spec.ts_s`` on the ZOH-discretised nominal loop, sqrt(mean over (0, pi) of
@@ -467,6 +471,143 @@ def _es_search(prob: _Problem, seed: int, n_init: int, n_starts: int, n_iter: in
     return best_x, best_f
 
 
+#: Settings of ``method="fast"`` (override any of them with ``fast_options``): ``n_init`` Sobol
+#: points, ``n_starts`` side-by-side (1, ``batch``) evolution strategies for ``n_iter``
+#: generations (step multiplied by 1.5 on success, by ``shrink`` otherwise; after ``prune_after``
+#: generations a start worse than ``prune_ratio`` times the best is dropped), the cost on an
+#: ``n_theta``-point Tustin grid, up to ``max_gaps`` admissible gain gaps tried per shape, then
+#: Nelder-Mead on the exact objective (``nm_maxfev`` evaluations) from the best ``n_polish``.
+FAST_DEFAULTS = {"n_init": 2048, "n_starts": 24, "batch": 6, "n_iter": 80, "shrink": 0.8,
+                 "prune_after": 30, "prune_ratio": 1.3, "n_theta": 128, "max_gaps": 12,
+                 "nm_maxfev": 300, "n_polish": 1}
+
+
+def _pair_table(arr: np.ndarray) -> np.ndarray:
+    """The bound intervals of phase cells j and j + 1 together (what the gain test reads at cell
+    j), without the slots that are empty in every cell: (n_omega, n_phase - 1, K, 2)."""
+    used = np.nonzero(np.any(~np.isnan(arr[..., 0]), axis=(0, 1)))[0]
+    if not len(used):
+        used = np.array([0])
+    return np.concatenate([arr[:, :-1, used], arr[:, 1:, used]], axis=2)
+
+
+def _evaluate_batch_fast(prob: _Problem, X: np.ndarray, tab: np.ndarray, nu: np.ndarray, p_d: np.ndarray,
+                         max_gaps: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Fully vectorised :meth:`_Problem.evaluate` over X (B, d), reading the compact interval
+    table ``tab`` (:func:`_pair_table`; the same forbidden gains) and taking the cost on the
+    Tustin grid ``nu`` (nominal discrete response ``p_d``). The admissible gain gaps are tried in
+    increasing order for the whole batch at once (up to ``max_gaps``; candidates with no stable
+    gain among them score as infeasible). Infeasible candidates score 1e3 plus the least total
+    violation over 16 of their (sorted) lower interval edges. Returns (objective, gain_db or nan)."""
+    X = np.clip(np.atleast_2d(X), prob.lo, prob.hi)
+    B = X.shape[0]
+    prob.n_evals += B
+    c = _factor_response(prob.st, X, 1j * prob.w) * prob.p0[None, :]
+    phase = np.degrees(np.angle(c))
+    phase = np.where(phase >= 0, phase - 360.0, phase)
+    mag = 20 * np.log10(np.abs(c))
+    j = np.clip(np.floor((phase - prob.ph0) / prob.dph).astype(int), 0, tab.shape[1] - 1)
+    iv = (tab[prob.idx[None, :], j] - mag[:, :, None, None]).reshape(B, -1, 2)
+    lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
+    hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])
+    order = np.argsort(lo, axis=1, kind="stable")
+    lo = np.take_along_axis(lo, order, axis=1)
+    hi = np.take_along_axis(hi, order, axis=1)
+    reach = np.maximum.accumulate(hi, axis=1)
+    nxt = np.concatenate([lo[:, 1:], np.full((B, 1), np.inf)], axis=1)
+    gap = (nxt > reach) & np.isfinite(reach) & (nxt - reach > 1e-3)
+    rank = np.cumsum(gap, axis=1) - 1
+    m = prob.margin_db
+    k_out = np.full(B, np.nan)
+    todo = np.nonzero(gap.any(axis=1))[0]
+    num_all, den_all = _batch_polys(prob.st, X)
+    # the lowest gap of every candidate first, then all the other gaps (up to max_gaps) of those
+    # still without a stable gain in one call, keeping the first stable one of each
+    for first in (True, False):
+        sel = gap[todo] & ((rank[todo] == 0) if first else ((rank[todo] >= 1) & (rank[todo] < max_gaps)))
+        row, pos = np.nonzero(sel)
+        if not len(row):
+            break
+        cand = todo[row]
+        g_lo, g_hi = reach[cand, pos], nxt[cand, pos]
+        k_db = np.where(g_hi - g_lo <= 2 * m, 0.5 * (g_lo + g_hi), g_lo + m)
+        stable = _batch_stable(prob, num_all[cand] * 10 ** (k_db[:, None] / 20), den_all[cand])
+        hit, at = np.unique(cand[stable], return_index=True)   # row-major: the lowest stable gap
+        k_out[hit] = k_db[stable][at]
+        todo = todo[~np.isin(todo, hit)]
+    f = np.full(B, np.nan)
+    ok = np.nonzero(np.isfinite(k_out))[0]
+    if len(ok):
+        g = _factor_response(prob.st, X[ok], 1j * nu) * 10 ** (k_out[ok, None] / 20)
+        f[ok] = np.sqrt(np.mean(np.abs(g / (1.0 + g * p_d[None, :])) ** 2, axis=1))
+    bad = np.nonzero(np.isnan(f))[0]
+    if len(bad):
+        lo_b = np.clip(lo[bad], -400, 400)   # +inf (empty slots) -> 400, sorted last
+        hi_b = np.clip(hi[bad], -400, 400)
+        n_fin = np.maximum(np.sum(np.isfinite(lo[bad]), axis=1), 1)
+        pick = (np.linspace(0, 1, 16)[None, :] * (n_fin[:, None] - 1)).astype(int)
+        cand = np.take_along_axis(lo_b, pick, axis=1)
+        depth = np.minimum(cand[:, :, None] - lo_b[:, None, :], hi_b[:, None, :] - cand[:, :, None])
+        f[bad] = 1e3 + np.sum(np.clip(depth, 0, None), axis=2).min(axis=1)
+    return f, k_out
+
+
+def _fast_search(prob: _Problem, seed: int, options: dict, coarse: FeedbackCost,
+                 x_warm=None) -> tuple[np.ndarray, float]:
+    """``method="fast"`` (settings: :data:`FAST_DEFAULTS`): a scrambled Sobol sample, then
+    ``n_starts`` (1, ``batch``) evolution strategies run side by side from the best distinct
+    points, all of them evaluated in one vectorised call per generation (:func:`_evaluate_batch_fast`,
+    the gain solved exactly per shape as in :meth:`_Problem.evaluate`, the cost on the coarse
+    Tustin grid of ``coarse``), then Nelder-Mead on the exact objective from the best. Returns
+    (shape vector, objective); the caller re-evaluates the shape exactly."""
+    o = {**FAST_DEFAULTS, **options}
+    nu, p_d = coarse.nu, coarse.p_d
+    tab = _pair_table(prob.arr)
+    d = len(prob.lo)
+    span = prob.hi - prob.lo
+    xs = prob.lo + span * qmc.Sobol(d, scramble=True, seed=seed).random(o["n_init"])
+    if x_warm is not None:
+        xs = np.vstack([x_warm, xs])
+    f, _ = _evaluate_batch_fast(prob, xs, tab, nu, p_d, o["max_gaps"])
+    starts: list[int] = []
+    for i in np.argsort(f):
+        if all(np.max(np.abs(xs[i] - xs[j]) / span) > 0.1 for j in starts):
+            starts.append(int(i))
+        if len(starts) >= o["n_starts"]:
+            break
+    rng = np.random.default_rng(seed)
+    x, fx = xs[starts].copy(), f[starts].copy()
+    step = np.full(len(starts), 0.1)
+    active = np.ones(len(starts), dtype=bool)
+    lam = o["batch"]
+    for it in range(o["n_iter"]):
+        a = np.nonzero(active)[0]
+        if not len(a):
+            break
+        cand = np.clip(x[a, None, :] + step[a, None, None] * span * rng.standard_normal((len(a), lam, d)),
+                       prob.lo, prob.hi)
+        fc, _ = _evaluate_batch_fast(prob, cand.reshape(-1, d), tab, nu, p_d, o["max_gaps"])
+        fc = fc.reshape(len(a), lam)
+        k = np.argmin(fc, axis=1)
+        fb = fc[np.arange(len(a)), k]
+        imp = fb < fx[a]
+        x[a[imp]] = cand[np.nonzero(imp)[0], k[imp]]
+        fx[a[imp]] = fb[imp]
+        step[a] = np.where(imp, np.minimum(step[a] * 1.5, 0.5), step[a] * o["shrink"])
+        active &= step >= 1e-4
+        if it >= o["prune_after"]:
+            active &= fx <= o["prune_ratio"] * fx.min()
+    if not o["nm_maxfev"]:
+        i = int(np.argmin(fx))
+        return x[i], float(fx[i])
+    best_x, best_f = None, np.inf
+    for i in np.argsort(fx)[:o["n_polish"]]:
+        xi, fi = _nelder_mead(prob, x[i], o["nm_maxfev"])
+        if fi < best_f:
+            best_x, best_f = xi, fi
+    return best_x, best_f
+
+
 def _nelder_mead(prob: _Problem, x0: np.ndarray, maxfev: int) -> tuple[np.ndarray, float]:
     span = prob.hi - prob.lo
     res = optimize.minimize(lambda x: prob.evaluate(x)[0], x0, method="Nelder-Mead",
@@ -507,7 +648,7 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
               n_extra_omega: int = 24, max_rounds: int = 4, method: str = "sobol_nm",
               es_iterations: int = 120, es_batch: int = 48,
               de_options: dict | None = None, verify: bool = True,
-              min_decay_rate_1_s: float | None = None) -> LoopshapeResult:
+              min_decay_rate_1_s: float | None = None, fast_options: dict | None = None) -> LoopshapeResult:
     """Find the least-cost controller of ``structure`` meeting every bound; verify it with
     :func:`check` (prefilter-free form of tracking) and repeat with added frequencies if needed.
 
@@ -518,7 +659,10 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
     same structure and cost, with the gain as one more variable (for comparison; ``de_options``
     go to scipy, plus ``target_cost`` and ``time_budget_s`` to stop early, and the per-generation
     best is returned in ``extra["de_trace"]`` as (s, objective, evaluations)); ``method="es"``
-    replaces Nelder-Mead by a batched (vectorised) evolution strategy (faster, a little costlier).
+    replaces Nelder-Mead by a batched (vectorised) evolution strategy (faster, a little costlier);
+    ``method="fast"`` screens and refines many shapes at once, fully vectorised over the bound
+    tables with the cost on a coarse grid, then polishes the best with Nelder-Mead on the exact
+    objective (settings :data:`FAST_DEFAULTS`, overridden by ``fast_options``).
     ``min_decay_rate_1_s``: the closed-loop poles of the nominal plant and of the corners of the
     box must have Re s < -this (a settling-time intent the frequency-domain bounds do not capture).
     Default ``None``: ``DECAY_PER_SETTLING / tracking.settling_time_s`` when the spec states a
@@ -533,8 +677,17 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
         min_decay_rate_1_s = DECAY_PER_SETTLING / ts if ts else 0.0
     if not (min_decay_rate_1_s >= 0 and math.isfinite(min_decay_rate_1_s)):
         raise SpecError("min_decay_rate_1_s", min_decay_rate_1_s, "a decay rate >= 0 in 1/s")
-    if method not in ("es", "sobol_nm", "de"):
-        raise SpecError("method", method, "one of es, sobol_nm, de")
+    if method not in ("es", "sobol_nm", "de", "fast"):
+        raise SpecError("method", method, "one of es, sobol_nm, de, fast")
+    fast_options = dict(fast_options or {})
+    for key, val in fast_options.items():
+        if key not in FAST_DEFAULTS:
+            raise SpecError(f"fast_options.{key}", val, f"one of {', '.join(FAST_DEFAULTS)}")
+        if key in ("prune_ratio", "shrink"):
+            if not (isinstance(val, (int, float)) and (0 < val < 1 if key == "shrink" else val >= 1.0)):
+                raise SpecError(f"fast_options.{key}", val, "a number >= 1")
+        elif not (isinstance(val, int) and val >= (0 if key in ("prune_after", "nm_maxfev") else 1)):
+            raise SpecError(f"fast_options.{key}", val, "a positive integer")
     t0 = time.perf_counter()
     quad = tuple(s for s in spec.spec_names if s != "tracking")
     bnd = bounds
@@ -558,6 +711,12 @@ def loopshape(bounds: Bounds, family, spec, *, structure: str | Structure = "pap
             x_best, f_best = _es_search(prob, seed, n_init, n_starts, es_iterations, es_batch, x_best)
             search_s += time.perf_counter() - t_s
             f_best, k_db = prob.evaluate(x_best)
+        elif method == "fast":
+            t_s = time.perf_counter()
+            coarse = FeedbackCost(family, spec.ts_s, n_theta={**FAST_DEFAULTS, **fast_options}["n_theta"])
+            x_best, f_best = _fast_search(prob, seed, fast_options, coarse, x_best)
+            f_best, k_db = prob.evaluate(x_best)
+            search_s += time.perf_counter() - t_s
         elif method == "de":
             t_s = time.perf_counter()
             x_best, f_best, k_db, trace = _de(prob, seed, de_options or {})

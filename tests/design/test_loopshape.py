@@ -1,6 +1,7 @@
 """Automatic loop shaping, prefilter and the full check on the paper's problem."""
 
 import functools
+import importlib
 
 import control
 import numpy as np
@@ -93,3 +94,45 @@ def test_unknown_structure_lists_valid_ones():
         loopshape(design_bounds(), paper_family(), paper_spec(), structure="pidd")
     for name in STRUCTURES:
         assert name in str(exc.value)
+
+
+def test_fast_batch_evaluation_matches_the_sequential_objective():
+    # the vectorised evaluation of method="fast" on the exact cost grid = _Problem.evaluate
+    mod = importlib.import_module("workbench.design.loopshape")
+    fam, spec = paper_family(), paper_spec()
+    prob = mod._Problem(design_bounds(), fam, spec, STRUCTURES["paper"], 0.3, 0.0)
+    rng = np.random.default_rng(7)
+    X = prob.lo + (prob.hi - prob.lo) * rng.random((300, len(prob.lo)))
+    f, k = mod._evaluate_batch_fast(prob, X, mod._pair_table(prob.arr), prob.cost.nu, prob.cost.p_d)
+    n_feasible = 0
+    for x, fi, ki in zip(X, f, k, strict=True):
+        fs, ks = prob.evaluate(x)
+        assert (fs < 1e3) == (fi < 1e3)
+        if ks is not None:
+            n_feasible += 1
+            assert ki == pytest.approx(ks, abs=1e-9)
+            assert fi == pytest.approx(fs, rel=1e-9)
+    assert 0 < n_feasible < len(X)
+
+
+def test_fast_method_is_deterministic_meets_the_bounds_and_passes_check():
+    fam, spec = paper_family(), paper_spec()
+    kw = {"structure": "paper", "seed": 1, "method": "fast", "min_decay_rate_1_s": 0.0}
+    a = loopshape(design_bounds(), fam, spec, verify=False, **kw)
+    b = loopshape(design_bounds(), fam, spec, verify=False, **kw)
+    assert a.method == "fast" and a.gain == b.gain and a.shape == b.shape and a.cost == b.cost
+    bnd = design_bounds()
+    w = np.asarray(bnd.omegas_rad_s)
+    loop = control.frequency_response(a.G, w).complex.ravel() * bnd.nominal_response
+    assert np.all(bnd.violation_db(loop) <= 0)
+    res = loopshape(design_bounds(), fam, spec, **kw)
+    assert res.check is not None and res.check.passed, res.check.to_json()
+    # the reported cost is the exact cost of the returned controller
+    num, den = np.asarray(res.G.num[0][0]), np.asarray(res.G.den[0][0])
+    assert res.cost == pytest.approx(FeedbackCost(fam, spec.ts_s)(num, den)[0], rel=1e-12)
+
+
+def test_fast_options_reject_unknown_keys():
+    with pytest.raises(SpecError) as exc:
+        loopshape(design_bounds(), paper_family(), paper_spec(), method="fast", fast_options={"n_inti": 8})
+    assert "n_inti" in str(exc.value) and "n_init" in str(exc.value)
