@@ -425,36 +425,26 @@ def _scan_sign(gdb, cphi, sphi, thr, x, y, lcx, lcy, lr, gcx, gcy, gr, gpts, sta
     g = 10.0 ** (gdb / 20.0)
     px = -g * cphi
     py = -g * sphi
-    lo_min = np.inf
-    hi_max = 0.0
     rep_min = np.inf
     rep_max = 0.0
-    for k in range(gcx.shape[0]):
-        d = math.sqrt((px - gcx[k]) ** 2 + (py - gcy[k]) ** 2)
-        lo_min = min(lo_min, d - gr[k])
-        hi_max = max(hi_max, d + gr[k])
-        i = gpts[k]
-        dr = math.sqrt((px - x[i]) ** 2 + (py - y[i]) ** 2)
-        rep_min = min(rep_min, dr)
-        rep_max = max(rep_max, dr)
-    if lo_min > 0 and hi_max < thr * lo_min * (1 - 1e-12):
-        return -1
-    if rep_max > thr * rep_min * (1 + 1e-12):
-        return 1
-    lo_min = np.inf
-    hi_max = 0.0
-    for lf in range(lcx.shape[0]):
-        d = math.sqrt((px - lcx[lf]) ** 2 + (py - lcy[lf]) ** 2)
-        lo_min = min(lo_min, d - lr[lf])
-        hi_max = max(hi_max, d + lr[lf])
-        i = starts[lf]
-        dr = math.sqrt((px - x[i]) ** 2 + (py - y[i]) ** 2)
-        rep_min = min(rep_min, dr)
-        rep_max = max(rep_max, dr)
-    if lo_min > 0 and hi_max < thr * lo_min * (1 - 1e-12):
-        return -1
-    if rep_max > thr * rep_min * (1 + 1e-12):
-        return 1
+    # groups first (few, coarse circles), then the leaves (more, tighter); the representative
+    # points' extremes accumulate over both levels
+    for level in range(2):
+        cx, cy, r, reps = (gcx, gcy, gr, gpts) if level == 0 else (lcx, lcy, lr, starts)
+        lo_min = np.inf
+        hi_max = 0.0
+        for k in range(cx.shape[0]):
+            d = math.sqrt((px - cx[k]) ** 2 + (py - cy[k]) ** 2)
+            lo_min = min(lo_min, d - r[k])
+            hi_max = max(hi_max, d + r[k])
+            i = reps[k]
+            dr = math.sqrt((px - x[i]) ** 2 + (py - y[i]) ** 2)
+            rep_min = min(rep_min, dr)
+            rep_max = max(rep_max, dr)
+        if lo_min > 0 and hi_max < thr * lo_min * (1 - 1e-12):
+            return -1
+        if rep_max > thr * rep_min * (1 + 1e-12):
+            return 1
     return 0
 
 

@@ -180,6 +180,30 @@ class FeedbackCost:
         return float(np.sqrt(np.mean(np.abs(h) ** 2))), float(hf)
 
 
+def _nominal_nichols(prob, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Phase (deg, in [-360, 0)) and magnitude (dB) of the unit-gain shape times P0 at ``prob.w``."""
+    c = _factor_response(prob.st, X, 1j * prob.w) * prob.p0[None, :]
+    phase = np.degrees(np.angle(c))
+    return np.where(phase >= 0, phase - 360.0, phase), 20 * np.log10(np.abs(c))
+
+
+def _gain_gaps(iv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The forbidden loop-gain intervals ``iv`` (B, n, 2; NaN rows unused), sorted by their lower
+    edge, and the admissible gaps between them: gap after position i is (reach[i], nxt[i]) with
+    reach the running maximum of the upper edges; the last gap is (reach, inf).
+    Returns (lo, hi, reach, nxt, gap) with ``gap`` the mask of real gaps (wider than 1e-3 dB)."""
+    B = iv.shape[0]
+    lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
+    hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])
+    order = np.argsort(lo, axis=1, kind="stable")
+    lo = np.take_along_axis(lo, order, axis=1)
+    hi = np.take_along_axis(hi, order, axis=1)
+    reach = np.maximum.accumulate(hi, axis=1)
+    nxt = np.concatenate([lo[:, 1:], np.full((B, 1), np.inf)], axis=1)
+    gap = (nxt > reach) & np.isfinite(reach) & (nxt - reach > 1e-3)
+    return lo, hi, reach, nxt, gap
+
+
 class _Problem:
     """Everything the search evaluates, precomputed once."""
 
@@ -353,23 +377,11 @@ def evaluate_batch(prob: _Problem, X: np.ndarray) -> tuple[np.ndarray, np.ndarra
     X = np.clip(np.atleast_2d(X), prob.lo, prob.hi)
     B = X.shape[0]
     prob.n_evals += B
-    c = _factor_response(prob.st, X, 1j * prob.w) * prob.p0[None, :]
-    phase = np.degrees(np.angle(c))
-    phase = np.where(phase >= 0, phase - 360.0, phase)
-    mag = 20 * np.log10(np.abs(c))
+    phase, mag = _nominal_nichols(prob, X)
     j = np.clip(np.floor((phase - prob.ph0) / prob.dph).astype(int), 0, prob.arr.shape[1] - 2)
     idx = np.broadcast_to(prob.idx[None, :], j.shape)
     iv = np.concatenate([prob.arr[idx, j], prob.arr[idx, j + 1]], axis=2) - mag[:, :, None, None]
-    iv = iv.reshape(B, -1, 2)
-    lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
-    hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])
-    order = np.argsort(lo, axis=1, kind="stable")
-    lo = np.take_along_axis(lo, order, axis=1)
-    hi = np.take_along_axis(hi, order, axis=1)
-    reach = np.maximum.accumulate(hi, axis=1)
-    # gap after position i: (reach[i], lo[i+1]) with lo[i+1] > reach[i]; the last gap (reach, inf)
-    nxt = np.concatenate([lo[:, 1:], np.full((B, 1), np.inf)], axis=1)
-    gap = (nxt > reach) & np.isfinite(reach) & (nxt - reach > 1e-3)
+    lo, hi, reach, nxt, gap = _gain_gaps(iv.reshape(B, -1, 2))
     first = np.argmax(gap, axis=1)
     has = gap[np.arange(B), first]
     g_lo = reach[np.arange(B), first]
@@ -502,20 +514,10 @@ def _evaluate_batch_fast(prob: _Problem, X: np.ndarray, tab: np.ndarray, nu: np.
     X = np.clip(np.atleast_2d(X), prob.lo, prob.hi)
     B = X.shape[0]
     prob.n_evals += B
-    c = _factor_response(prob.st, X, 1j * prob.w) * prob.p0[None, :]
-    phase = np.degrees(np.angle(c))
-    phase = np.where(phase >= 0, phase - 360.0, phase)
-    mag = 20 * np.log10(np.abs(c))
+    phase, mag = _nominal_nichols(prob, X)
     j = np.clip(np.floor((phase - prob.ph0) / prob.dph).astype(int), 0, tab.shape[1] - 1)
     iv = (tab[prob.idx[None, :], j] - mag[:, :, None, None]).reshape(B, -1, 2)
-    lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
-    hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])
-    order = np.argsort(lo, axis=1, kind="stable")
-    lo = np.take_along_axis(lo, order, axis=1)
-    hi = np.take_along_axis(hi, order, axis=1)
-    reach = np.maximum.accumulate(hi, axis=1)
-    nxt = np.concatenate([lo[:, 1:], np.full((B, 1), np.inf)], axis=1)
-    gap = (nxt > reach) & np.isfinite(reach) & (nxt - reach > 1e-3)
+    lo, hi, reach, nxt, gap = _gain_gaps(iv)
     rank = np.cumsum(gap, axis=1) - 1
     m = prob.margin_db
     k_out = np.full(B, np.nan)

@@ -270,7 +270,7 @@ def run(
         table.add_column(col)
     for row in summary.summary_rows:
         table.add_row(row["scenario"], row["controller"], str(row["steps"]), str(row["passed"]),
-                      str(row["limited"]), f"{row['max_overshoot_pct']:.1f}", f"{row['max_sse_pct']:.2f}")
+                      str(row["limited"]), f"{row['worst_overshoot_pct']:.1f}", f"{row['worst_sse_pct']:.2f}")
     stdout.print(table)
     stdout.print(f"report: {summary.report_path}")
 

@@ -26,3 +26,9 @@ def progress_bar(description: str, *, enabled: bool = True) -> Iterator[Progress
             prog.update(task, completed=done, total=total)
 
         yield update
+
+
+@contextlib.contextmanager
+def no_progress(_description: str) -> Iterator[None]:
+    """The ``progress_factory`` to use when none is given: no bar, the runners get ``None``."""
+    yield None

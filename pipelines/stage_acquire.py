@@ -9,7 +9,6 @@ the samples received so far in a version marked ``aborted`` / ``incomplete``.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import logging
@@ -21,6 +20,7 @@ import numpy as np
 
 from workbench.pipelines.campaign import AcquirePlan
 from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.progress import no_progress
 from workbench.pipelines.provenance import code_version, environment
 from workbench.pipelines.rigio import recording_table, table_to_recording, units_of, write_recording
 from workbench.rig import RigParams
@@ -137,7 +137,7 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
     t_wall = time.perf_counter()
     try:
-        with (progress_factory or _no_progress)(f"acquire {label}") as progress:
+        with (progress_factory or no_progress)(f"acquire {label}") as progress:
             rec = run_open_loop(rig, duty, preload_n=plan.preload_n, supervisor_limits=safety_limits(params),
                                 progress=progress)
     finally:
@@ -184,7 +184,3 @@ def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=N
     return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory)
             for k in plan.stiffnesses_n_per_m]
 
-
-@contextlib.contextmanager
-def _no_progress(_description: str):
-    yield None

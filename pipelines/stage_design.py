@@ -9,7 +9,6 @@ verification of the paper's published G and F for comparison. The family is an i
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -202,7 +201,3 @@ def controller_tfs(d: dict):
     G = control.tf(d["G"]["continuous"]["num"], d["G"]["continuous"]["den"])
     F = control.tf(d["F"]["continuous"]["num"], d["F"]["continuous"]["den"]) if "F" in d else None
     return G, F
-
-
-def dumps(obj) -> str:
-    return json.dumps(obj, indent=1, default=str)

@@ -83,18 +83,6 @@ def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), prog
 
 
 def _summary_rows(store, validate_id: str) -> list[dict]:
-    """One row per (scenario, controller): steps passed, worst overshoot and error."""
-    metrics = store.load(validate_id).tables["metrics"]
-    rows = []
-    for (scenario, controller), g in metrics.groupby(["scenario", "controller"], sort=False):
-        counted = g[~g["limited"]]
-        rows.append({
-            "scenario": scenario,
-            "controller": controller,
-            "steps": len(g),
-            "passed": int(counted["passed"].sum()),
-            "limited": int(g["limited"].sum()),
-            "max_overshoot_pct": float(100 * counted["overshoot"].max()) if len(counted) else float("nan"),
-            "max_sse_pct": float(100 * counted["sse_rel"].abs().max()) if len(counted) else float("nan"),
-        })
-    return rows
+    """The validation's own ``summary`` table (one row per scenario and controller), as dicts."""
+    summary = store.load(validate_id).tables["summary"]
+    return summary.to_dict(orient="records")

@@ -21,10 +21,11 @@ from workbench.pipelines.campaign import ValidateOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.html import figure_png
 from workbench.pipelines.metrics import Limits, step_rows
+from workbench.pipelines.progress import no_progress
 from workbench.pipelines.provenance import code_version, environment
 from workbench.pipelines.rigio import write_recording
 from workbench.pipelines.scenarios import Scenario, load_scenarios
-from workbench.pipelines.stage_acquire import StageResult, _no_progress, load_rig_params, safety_limits
+from workbench.pipelines.stage_acquire import StageResult, load_rig_params, safety_limits
 
 log = logging.getLogger(__name__)
 
@@ -170,7 +171,7 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
                 runs[sc.name] = {}
                 for name, make in factories.items():
                     rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
-                    with (progress_factory or _no_progress)(f"validate {sc.name} {name}") as cb:
+                    with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
                         rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
                                               supervisor=scenario_limits(sc, rig_params), progress=cb)
                     rig.close()
