@@ -1,6 +1,6 @@
 """Benchmark: energy of the hybrid actuator against the valve-controlled system (paper section 3).
 
-Runs :func:`workbench.pipelines.energy.compare_energy` on the three 40 s tests for
+Runs :func:`workbench.pipelines.analysis.energy.compare_energy` on the three 40 s tests for
 
 * the required grid: load-cell noise off/on x derivative filter off/on (tau_d = 30 ms);
 * sensitivities: tau_d = 20 / 50 ms, 1 N of noise, derivative on the measurement, back-calculation
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
-from workbench.pipelines.energy import compare_energy
+from workbench.pipelines.analysis.energy import compare_energy
 from workbench.rig.params import RigParams
 from workbench.rig.valve import ValveParams
 

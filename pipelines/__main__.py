@@ -1,5 +1,5 @@
 """``python -m workbench.pipelines`` is the ``workbench`` command."""
 
-from workbench.pipelines.cli import main
+from workbench.pipelines.cli.app import main
 
 main()

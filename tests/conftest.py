@@ -1,6 +1,6 @@
 """Test-wide settings: a deterministic hypothesis profile, the Agg backend, single-threaded BLAS.
 
-Single-threaded BLAS, as the CLI uses (see ``workbench.pipelines.cli``): the matrices are small and
+Single-threaded BLAS, as the CLI uses (see ``workbench.pipelines.cli.app``): the matrices are small and
 the machine has 2 cores, so threads only slow the fits down. Set before numpy is imported.
 """
 

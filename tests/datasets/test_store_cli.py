@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from workbench.datasets import SCHEMA_VERSION, Store
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 
 WIDE = {"COLUMNS": "250"}
 

@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from workbench.ident import fit_p2, frf_prbs, prbs_input
-from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
+from workbench.pipelines.figures.ident import plot_fit, plot_frequency_responses
 
 
 def test_fit_and_frf_figures(ref_sim):

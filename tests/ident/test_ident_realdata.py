@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from workbench.ident import fit_p2, select_structure
-from workbench.pipelines.records import read_record
+from workbench.pipelines.io.records import read_record
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from workbench.pipelines.records import RecordError, read_record
+from workbench.pipelines.io.records import RecordError, read_record
 
 
 def test_csv_by_name_and_index(tmp_path):

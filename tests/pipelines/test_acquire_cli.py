@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from workbench.datasets import Store
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 from workbench.rig import RigParams, SimulatedRig
 from workbench.rig.net import ServerThread
 

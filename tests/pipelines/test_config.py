@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from workbench.pipelines.campaign import default_campaign, load_campaign, short_campaign
+from workbench.pipelines.config.campaign import default_campaign, load_campaign, short_campaign
+from workbench.pipelines.config.scenarios import load_scenarios, paper_scenarios
 from workbench.pipelines.errors import CampaignError
-from workbench.pipelines.scenarios import load_scenarios, paper_scenarios
 
 
 def test_builtin_campaigns_load():

@@ -1,4 +1,4 @@
-"""Energy accounting and the hybrid-vs-valve comparison runner (workbench.pipelines.energy)."""
+"""Energy accounting and the hybrid-vs-valve comparison runner (workbench.pipelines.analysis.energy)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.pipelines.energy import (
+from workbench.pipelines.analysis.energy import (
     HYBRID_ACCOUNTINGS,
     VALVE_ACCOUNTINGS,
     EnergyTestError,
@@ -225,7 +225,7 @@ def test_figures_render(short_step):
     import matplotlib
 
     matplotlib.use("Agg")
-    from workbench.pipelines.figures_energy import energy_figures, plot_energy_summary, plot_energy_test
+    from workbench.pipelines.figures.energy import energy_figures, plot_energy_summary, plot_energy_test
 
     fig = plot_energy_test(short_step["step"])
     assert len(fig.axes) == 3
@@ -240,7 +240,7 @@ def test_energy_command_stores_the_comparison(tmp_path):
     from typer.testing import CliRunner
 
     from workbench.datasets import Store
-    from workbench.pipelines.cli import app
+    from workbench.pipelines.cli.app import app
 
     runner = CliRunner(env={"COLUMNS": "250"})
     res = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "step", "--json"])

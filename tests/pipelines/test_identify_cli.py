@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from workbench.datasets import Store
 from workbench.design import paper
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 
 ENV = {"COLUMNS": "250"}
 

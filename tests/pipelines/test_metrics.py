@@ -7,7 +7,7 @@ import math
 import control
 import numpy as np
 
-from workbench.pipelines.metrics import Limits, step_rows
+from workbench.pipelines.analysis.metrics import Limits, step_rows
 from workbench.rig.base import Recording
 
 TS = 0.01

@@ -35,7 +35,7 @@ def test_every_package_folder_is_listed():
 
 def test_no_bare_top_level_modules_get_imported(tmp_path):
     code = (
-        "import sys, workbench.pipelines.cli, workbench.rig, workbench.ident, workbench.design, "
+        "import sys, workbench.pipelines.cli.app, workbench.rig, workbench.ident, workbench.design, "
         "workbench.datasets\n"
         f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {set(FOLDERS)!r})\n"
         "print(','.join(bad))\n"

@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from workbench.datasets import Store
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 
 
 @pytest.fixture(scope="module")

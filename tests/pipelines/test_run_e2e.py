@@ -20,7 +20,7 @@ import pytest
 from typer.testing import CliRunner
 
 from workbench.datasets import Store
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 
 ENV = {"COLUMNS": "250"}
 

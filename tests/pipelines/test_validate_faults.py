@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 from workbench.datasets import Store
 from workbench.design import controller_dict
 from workbench.design.paper import paper_f, paper_g
-from workbench.pipelines.cli import app
+from workbench.pipelines.cli.app import app
 
 SCENARIO = """
 [[scenario]]

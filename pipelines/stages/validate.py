@@ -12,20 +12,20 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
+import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
-from workbench.pipelines.campaign import ValidateOptions
+from workbench.pipelines.config.campaign import ValidateOptions
+from workbench.pipelines.config.scenarios import Scenario, load_scenarios
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.html import figure_png
-from workbench.pipelines.metrics import Limits, step_rows
-from workbench.pipelines.progress import no_progress
-from workbench.pipelines.provenance import code_version, environment
-from workbench.pipelines.rigio import write_recording
-from workbench.pipelines.scenarios import Scenario, load_scenarios
-from workbench.pipelines.stage_acquire import StageResult, load_rig_params, safety_limits
+from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.stages.acquire import load_rig_params, safety_limits
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, no_progress
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ def min_transit_time_s(params, r_from_n: float, r_to_n: float, max_time_s: float
 
 def _settling_time(design_version) -> float:
     from workbench.design import Spec
-    from workbench.pipelines.metrics import DEFAULT_SETTLE_S
+    from workbench.pipelines.analysis.metrics import DEFAULT_SETTLE_S
 
     spec = Spec.from_dict(design_version.json["spec"])
     st = getattr(spec.tracking, "settling_time_s", None) if spec.tracking is not None else None
@@ -129,24 +129,36 @@ def scenarios_params(scenarios: tuple[Scenario, ...]) -> list[dict]:
     return [dataclasses.asdict(s) for s in scenarios]
 
 
+STAGE_DEF = Stage(STAGE, __name__)
+
+
 def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = False,
              progress_factory=None) -> StageResult:
     """Run every scenario with every controller; one store version with the recordings and metrics."""
-    from workbench.rig import SimulatedRig
-    from workbench.rig.loop import run_closed_loop
-
     design_id = store.resolve(design_ref)
-    design_version = store.load(design_id)
+    info = store.show(design_id)
+    if info["stage"] != "design" or "controller.json" not in {a["name"] for a in info["artefacts"]}:
+        raise PipelineError(f"{design_id} is a {info['stage']} version; validate takes a design version "
+                            "(one with a controller.json)")
     scenarios = load_scenarios(options.scenarios)
     base_params = load_rig_params("")
     params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
               "rig_params": base_params.digest()}
-    cv = code_version(STAGE)
-    if not force:
-        hit = store.find_cached(STAGE, params, [design_id], cv)
-        if hit:
-            return StageResult(STAGE, hit, True)
+    return execute(store, STAGE_DEF, params, [design_id],
+                   lambda: _compute(store, design_id, scenarios, options, base_params, params, progress_factory),
+                   force=force)
 
+
+def _compute(store, design_id, scenarios, options: ValidateOptions, base_params, params,
+             progress_factory) -> Artefacts:
+    import pandas as pd
+
+    from workbench.pipelines.analysis.metrics import Limits, step_rows
+    from workbench.pipelines.io.rigio import write_recording
+    from workbench.rig import SimulatedRig
+    from workbench.rig.loop import run_closed_loop
+
+    design_version = store.load(design_id)
     ts_s = base_params.ts_s
     limits = Limits(duty_min=base_params.duty_min, duty_max=base_params.duty_max,
                     relief_pressure_pa=base_params.relief_pressure_pa, stroke_m=base_params.stroke_m)
@@ -158,76 +170,82 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
     runs: dict[str, dict] = {}
     events: list[dict] = []
     aborted: list[str] = []
-    t0 = time.perf_counter()
-    with store.draft(STAGE, params, [design_id], cv) as d:
+    recorded: list[tuple[str, object]] = []
+    n_total = len(scenarios) * len(factories)
+    done = 0
+    for sc in scenarios:
+        rig_params = dataclasses.replace(base_params, stiffness_n_per_m=sc.stiffness_n_per_m)
+        r, steps = sc.setpoint(ts_s)
+        transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
+        runs[sc.name] = {}
+        for name, make in factories.items():
+            rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
+            with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
+                rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
+                                      supervisor=scenario_limits(sc, rig_params), progress=cb)
+            rig.close()
+            done += 1
+            runs[sc.name][name] = rec
+            recorded.append((f"/{sc.name}/{name}", rec))
+            if rec.aborted:
+                aborted.append(f"{sc.name}/{name}: {rec.aborted}")
+                events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)
+            base = {"scenario": sc.name, "controller": name, "kind": sc.kind,
+                    "stiffness_n_per_m": sc.stiffness_n_per_m}
+            rows.extend(step_rows(rec, steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
+                                  envelope_check=sc.envelope_check, base=base,
+                                  min_transit_s=transit, settle_s=settle_s))
+            log.info("validate %s %s (%d/%d)%s", sc.name, name, done, n_total,
+                     f" ABORTED {rec.aborted}" if rec.aborted else "")
+
+    def write_validation(d) -> None:
         with d.recording("validation", session={"stage": STAGE, "design": design_id},
                          manifest={"design": design_id, "params": params}) as mc:
-            n_total = len(scenarios) * len(factories)
-            done = 0
-            for sc in scenarios:
-                rig_params = dataclasses.replace(base_params, stiffness_n_per_m=sc.stiffness_n_per_m)
-                r, steps = sc.setpoint(ts_s)
-                transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
-                runs[sc.name] = {}
-                for name, make in factories.items():
-                    rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
-                    with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
-                        rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
-                                              supervisor=scenario_limits(sc, rig_params), progress=cb)
-                    rig.close()
-                    done += 1
-                    runs[sc.name][name] = rec
-                    write_recording(mc, rec, prefix=f"/{sc.name}/{name}")
-                    if rec.aborted:
-                        aborted.append(f"{sc.name}/{name}: {rec.aborted}")
-                        events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)
-                    base = {"scenario": sc.name, "controller": name, "kind": sc.kind,
-                            "stiffness_n_per_m": sc.stiffness_n_per_m}
-                    rows.extend(step_rows(rec, steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
-                                          envelope_check=sc.envelope_check, base=base,
-                                          min_transit_s=transit, settle_s=settle_s))
-                    log.info("validate %s %s (%d/%d)%s", sc.name, name, done, n_total,
-                             f" ABORTED {rec.aborted}" if rec.aborted else "")
-        metrics = pd.DataFrame(rows)
-        d.write_table("metrics", metrics, units={"t_start_s": "s", "from_n": "N", "to_n": "N", "step_n": "N",
-                                                 "settling_time_s": "s", "rise_time_s": "s", "sse_n": "N",
-                                                 "iae_n_s": "N*s", "time_saturated_s": "s",
-                                                 "peak_pressure_pa": "Pa", "energy_j": "J",
-                                                 "envelope_excess_n": "N", "stiffness_n_per_m": "N/m"})
-        figures = _figures(d, scenarios, runs, metrics, ts_s, tl, tu)
-        summary = summary_table(metrics)
-        d.write_table("summary", summary, units={})
-        d.manifest.update({
-            "design": design_id,
-            "scenarios": [s.name for s in scenarios],
-            "controllers": list(factories),
-            "figures": figures,
-            "report_tables": ["summary", "metrics"],
-            "aborted_runs": aborted,
-            "events": events,
-            "wall_time_s": time.perf_counter() - t0,
-            "environment": environment(),
-            "notes": [
-                "Steps flagged 'limited' are those the actuator cannot physically complete within the step: "
-                "the fastest transit (full duty from rest, on the simulated rig with the noise off) plus the "
-                "spec's settling time exceeds the step's duration (slew limit) and the response did not settle, "
-                "or the relief "
-                "valve or the end of the stroke was reached. They are reported with the binding limit and "
-                "not counted as failures; steps whose duty saturates only during part of the transit count.",
-                "The envelope check compares the load-cell force with the step responses of Tl and Tu "
-                "scaled to each step, within 2 % of the step; the same 5-sample centred moving average is "
-                "applied to the force and to both bounds (which keeps the check necessary for the true "
-                "response) so that the 2 N load-cell noise does not decide it.",
-            ],
-        })
-        if aborted:
-            d.status = "aborted"
-            d.reason = "; ".join(aborted)
-    status = "aborted" if aborted else "complete"
-    return StageResult(STAGE, d.id, False, status, "; ".join(aborted))
+            for prefix, rec in recorded:
+                write_recording(mc, rec, prefix=prefix)
+
+    art = Artefacts(writers=[write_validation])
+    metrics = pd.DataFrame(rows)
+    art.table("metrics", metrics, units={"t_start_s": "s", "from_n": "N", "to_n": "N", "step_n": "N",
+                                             "settling_time_s": "s", "rise_time_s": "s", "sse_n": "N",
+                                             "iae_n_s": "N*s", "time_saturated_s": "s",
+                                             "peak_pressure_pa": "Pa", "energy_j": "J",
+                                             "envelope_excess_n": "N", "stiffness_n_per_m": "N/m"})
+    _figures(art, scenarios, runs, metrics, ts_s, tl, tu)
+    summary = summary_table(metrics)
+    art.table("summary", summary, units={})
+    # the same rows as JSON, so that `workbench run` can print them from a cache hit without pandas
+    art.json["summary"] = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+                           for row in summary.to_dict(orient="records")]
+    art.manifest.update({
+        "design": design_id,
+        "scenarios": [s.name for s in scenarios],
+        "controllers": list(factories),
+        "report_tables": ["summary", "metrics"],
+        "aborted_runs": aborted,
+        "events": events,
+        "notes": [
+            "Steps flagged 'limited' are those the actuator cannot physically complete within the step: "
+            "the fastest transit (full duty from rest, on the simulated rig with the noise off) plus the "
+            "spec's settling time exceeds the step's duration (slew limit) and the response did not settle, "
+            "or the relief "
+            "valve or the end of the stroke was reached. They are reported with the binding limit and "
+            "not counted as failures; steps whose duty saturates only during part of the transit count.",
+            "The envelope check compares the load-cell force with the step responses of Tl and Tu "
+            "scaled to each step, within 2 % of the step; the same 5-sample centred moving average is "
+            "applied to the force and to both bounds (which keeps the check necessary for the true "
+            "response) so that the 2 N load-cell noise does not decide it.",
+        ],
+    })
+    if aborted:
+        art.status = "aborted"
+        art.reason = "; ".join(aborted)
+    return art
 
 
 def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     for (scenario, controller), g in metrics.groupby(["scenario", "controller"], sort=False):
         counted = g[~g["limited"]]
@@ -246,22 +264,19 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _figures(d, scenarios, runs, metrics, ts_s, tl, tu) -> dict[str, str]:
-    from workbench.pipelines.figures_validate import comparison_figure, envelope_figure, ladder_figure
+def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu) -> None:
+    from workbench.pipelines.figures.validate import comparison_figure, envelope_figure, ladder_figure
 
-    figures = {}
     for sc in scenarios:
         name = f"fig_{sc.name}.png"
         title = f"{sc.name}: {sc.stiffness_n_per_m / 1e3:g} kN/m"
         if sc.envelope_check and "qft" in runs[sc.name]:
             _, steps = sc.setpoint(ts_s)
             fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], steps, ts_s, tl, tu)
-            d.write_bytes(f"fig_{sc.name}_envelope.png", figure_png(fig))
-            figures[f"fig_{sc.name}_envelope.png"] = f"{title}: QFT response inside the Tl/Tu step envelope"
+            art.figure(f"fig_{sc.name}_envelope.png", figure_png(fig),
+                       f"{title}: QFT response inside the Tl/Tu step envelope")
         fig = ladder_figure(title + " (force against set-point)", runs[sc.name])
-        d.write_bytes(name, figure_png(fig))
-        figures[name] = f"{title}: force against set-point, every controller"
+        art.figure(name, figure_png(fig), f"{title}: force against set-point, every controller")
     if (metrics["kind"] == "ladder").any():
-        d.write_bytes("fig_comparison.png", figure_png(comparison_figure(metrics)))
-        figures["fig_comparison.png"] = "QFT against PID across the stiffness range (ladder)"
-    return figures
+        art.figure("fig_comparison.png", figure_png(comparison_figure(metrics)),
+                   "QFT against PID across the stiffness range (ladder)")

@@ -13,16 +13,21 @@ import dataclasses
 import hashlib
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from workbench.pipelines.campaign import AcquirePlan
+from workbench.pipelines.config.campaign import AcquirePlan
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.progress import no_progress
-from workbench.pipelines.provenance import code_version, environment
-from workbench.pipelines.rigio import recording_table, table_to_recording, units_of, write_recording
+from workbench.pipelines.stages.engine import (
+    Artefacts,
+    Stage,
+    StageResult,
+    execute,
+    no_progress,
+    require_memory,
+)
+from workbench.pipelines.stages.provenance import environment
 from workbench.rig import RigParams
 from workbench.rig.base import Rig
 
@@ -32,18 +37,6 @@ STAGE = "acquire"
 
 #: Reason codes of the safety supervisor (``workbench.rig.safety``); other reasons are rig failures.
 SAFETY_REASONS = frozenset({"force_limit", "pressure_limit", "stroke_limit", "watchdog", "non_finite"})
-
-
-@dataclass(frozen=True)
-class StageResult:
-    """What a stage run produced: the version id, whether it was a cache hit, and its status."""
-
-    stage: str
-    id: str
-    cached: bool
-    status: str = "complete"
-    reason: str = ""
-    label: str = ""
 
 
 def load_rig_params(path: str) -> RigParams:
@@ -62,7 +55,7 @@ def safety_limits(params: RigParams) -> dict[str, float]:
 
 def _replay_source(ref: str):
     from workbench.datasets import read_mcap, read_table
-    from workbench.pipelines.rigio import mcap_table
+    from workbench.pipelines.io.rigio import mcap_table
 
     path = Path(ref)
     if not path.exists():
@@ -70,6 +63,30 @@ def _replay_source(ref: str):
     df = read_table(path) if path.suffix == ".parquet" else mcap_table(read_mcap(path))
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return df, digest
+
+
+def parse_rig_ref(rig_ref: str) -> tuple[str, str]:
+    """``("sim", "")``, ``("tcp", "tcp://HOST:PORT")`` or ``("replay", FILE)``; checks the form (and
+    that a replay file exists) without opening anything."""
+    if rig_ref == "sim":
+        return "sim", ""
+    if rig_ref.startswith("tcp://"):
+        from urllib.parse import urlsplit
+
+        try:
+            parts = urlsplit(rig_ref)
+            port = parts.port
+        except ValueError as exc:
+            raise PipelineError(f"rig {rig_ref!r}: {exc}") from None
+        if not parts.hostname or port is None or port == 0:
+            raise PipelineError(f"rig {rig_ref!r}: expected tcp://HOST:PORT with a port in 1..65535")
+        return "tcp", rig_ref
+    if rig_ref.startswith("replay:"):
+        path = Path(rig_ref.removeprefix("replay:"))
+        if not path.is_file():
+            raise PipelineError(f"replay: {path} does not exist")
+        return "replay", str(path)
+    raise PipelineError(f"unknown rig {rig_ref!r}: expected sim, tcp://HOST:PORT or replay:FILE")
 
 
 def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tuple[Rig, dict]:
@@ -86,6 +103,7 @@ def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tupl
         # a real experiment is never a cache hit: the world may have changed
         return rig, {"rig": rig_ref, "acquired_at_ns": time.time_ns()}
     if rig_ref.startswith("replay:"):
+        from workbench.pipelines.io.rigio import table_to_recording
         from workbench.rig.replay import ReplayRig
 
         df, digest = _replay_source(rig_ref.removeprefix("replay:"))
@@ -104,6 +122,25 @@ def experiment_params(plan: AcquirePlan, stiffness_n_per_m: float) -> dict:
     }
 
 
+#: Memory one sample of an experiment costs until it is stored (the rig's sample record, the
+#: recording's channels and the samples table), a generous estimate.
+BYTES_PER_SAMPLE = 1500
+
+
+def n_samples(plan: AcquirePlan, ts_s: float) -> int:
+    """Samples of one experiment of ``plan`` at the sample period ``ts_s``."""
+    p = plan.prbs
+    bits = (2 ** p.n_bits - 1) * p.n_periods
+    return int(round(bits * p.bit_period_s / ts_s))
+
+
+def check_size(plan: AcquirePlan, ts_s: float) -> None:
+    """Refuse a plan whose experiments would not fit in memory, before anything runs."""
+    n = n_samples(plan, ts_s)
+    require_memory(f"a PRBS of {n:,} samples ({n * ts_s / 3600:.1f} h at Ts = {ts_s * 1e3:g} ms)",
+                   float(n) * BYTES_PER_SAMPLE)
+
+
 def excitation(plan: AcquirePlan, ts_s: float, duty_limits: tuple[float, float]) -> np.ndarray:
     from workbench.rig import prbs
 
@@ -112,27 +149,41 @@ def excitation(plan: AcquirePlan, ts_s: float, duty_limits: tuple[float, float])
                 n_periods=p.n_periods, offset=p.offset, ts_s=ts_s, limits=duty_limits)
 
 
+STAGE_DEF = Stage(STAGE, __name__)
+
+
 def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bool = False,
                 progress_factory=None) -> StageResult:
-    """Run (or find in the cache) one PRBS experiment at one stiffness."""
-    from workbench.rig.loop import run_open_loop
+    """Run (or find in the cache) one PRBS experiment at one stiffness.
 
+    Only the simulated rig is a cache hit (same parameters, seed and code give the same samples);
+    an experiment on a real rig or a replay is always run: the world may have changed.
+    """
     base = load_rig_params(plan.rig_params)
     params = dataclasses.replace(base, stiffness_n_per_m=float(stiffness_n_per_m))
+    check_size(plan, params.ts_s)
     label = f"{stiffness_n_per_m / 1e3:g} kN/m"
     key_params = experiment_params(plan, stiffness_n_per_m)
-    rig_key = {"rig": plan.rig}
     if plan.rig == "sim":
-        rig_key["rig_params"] = params.digest()
-        key_params |= rig_key
-        if not force:
-            hit = store.find_cached(STAGE, key_params, [], code_version(STAGE))
-            if hit:
-                log.info("acquire %s: cache hit %s", label, hit)
-                return StageResult(STAGE, hit, True, label=label)
-
+        key_params |= {"rig": "sim", "rig_params": params.digest()}
+        return execute(store, STAGE_DEF, key_params, [],
+                       lambda: _compute(plan, params, key_params, label, progress_factory),
+                       force=force, label=label)
+    # the rig's identity (a replay's digest, the acquisition time) is part of the key: open it first
     rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
     key_params |= rig_key
+    return execute(store, STAGE_DEF, key_params, [],
+                   lambda: _compute(plan, params, key_params, label, progress_factory, rig=rig),
+                   force=force, cacheable=False, label=label)
+
+
+def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str, progress_factory,
+             rig: Rig | None = None) -> Artefacts:
+    from workbench.pipelines.io.rigio import recording_table, units_of, write_recording
+    from workbench.rig.loop import run_open_loop
+
+    if rig is None:
+        rig, _ = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
     duty = excitation(plan, params.ts_s, (params.duty_min, params.duty_max))
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
     t_wall = time.perf_counter()
@@ -165,18 +216,20 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
         "wall_time_s": wall_s,
         "environment": environment(),
     }
-    with store.draft(STAGE, key_params, [], code_version(STAGE)) as d:
-        session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
+    session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
+
+    def write(d) -> None:
         with d.recording("recording", session=session, manifest=manifest) as mc:
             write_recording(mc, rec)
-        table = recording_table(rec, extra={"stiffness_n_per_m": float(stiffness_n_per_m)})
-        d.write_table("samples", table, units=units_of(table.columns) | {"stiffness_n_per_m": "N/m"})
-        d.manifest.update(manifest)
-        if status != "complete":
-            d.status = status
-            d.reason = reason
-    log.info("acquire %s: %s %s", label, d.id, status)
-    return StageResult(STAGE, d.id, False, status, reason, label)
+
+    art = Artefacts(writers=[write], manifest=manifest, status=status, reason=reason, label=label)
+    table = recording_table(rec, extra={"stiffness_n_per_m": float(stiffness_of(key_params))})
+    art.table("samples", table, units=units_of(table.columns) | {"stiffness_n_per_m": "N/m"})
+    return art
+
+
+def stiffness_of(key_params: dict) -> float:
+    return float(key_params["stiffness_n_per_m"])
 
 
 def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None) -> list[StageResult]:

@@ -124,6 +124,13 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise CampaignError(f"{p}: no such file")
     try:
-        return tomllib.loads(p.read_text())
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CampaignError(f"{p}: not UTF-8 text (TOML files are UTF-8): byte {exc.start} is "
+                            f"{exc.object[exc.start:exc.start + 1]!r}") from None
+    except OSError as exc:
+        raise CampaignError(f"{p}: cannot be read: {exc.strerror}") from None
+    try:
+        return tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{p}: not valid TOML: {exc}") from None

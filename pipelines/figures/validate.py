@@ -46,7 +46,7 @@ def ladder_figure(title: str, runs: dict, *, paper_units: bool = True):
 
 def envelope_figure(title: str, rec, steps, ts_s: float, tl, tu):
     """One closed-loop run with the Tl/Tu step envelope drawn at every step (the QFT promise)."""
-    from workbench.pipelines.metrics import envelope_responses
+    from workbench.pipelines.analysis.metrics import envelope_responses
 
     fig, ax = plt.subplots(figsize=(9, 4))
     t = np.asarray(rec["t_s"])

@@ -1,8 +1,6 @@
-"""``workbench report ID``: one self-contained HTML file covering the whole lineage of a version.
+"""The HTML of ``workbench report ID``: one self-contained file covering the whole lineage of a version.
 
-The report is itself a store version (stage ``report``, artefact ``report.html``; a cache hit
-when nothing upstream changed) and is also exported to ``<store>/reports/<id>.html`` so that a
-person can open it by name. Figures are the PNG artefacts each stage stored (listed with their
+The report stage (:mod:`workbench.pipelines.stages.report`) stores it and exports it. Figures are the PNG artefacts each stage stored (listed with their
 captions in the stage's manifest under ``figures``), embedded as data URIs.
 """
 
@@ -10,14 +8,11 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from pathlib import Path
 
 import pandas as pd
 
-from workbench.pipelines.html import Section, render
-from workbench.pipelines.provenance import code_version
-from workbench.pipelines.stage_acquire import StageResult
+from workbench.pipelines.report.html import Section, render
 
 log = logging.getLogger(__name__)
 
@@ -102,26 +97,3 @@ def report_html(store, ref: str) -> str:
     head = store.load(vid)
     return render(f"workbench report — {vid}", sections,
                   subtitle=f"stage {head.info['stage']}, status {head.info['status']}")
-
-
-def build_report(store, ref: str, *, force: bool = False, out_dir: Path | None = None) -> tuple[StageResult, Path]:
-    """Build (or find) the report version of ``ref`` and export it; returns (result, html path)."""
-    vid = store.resolve(ref)
-    params = {"of": vid}
-    hit = None if force else store.find_cached(STAGE, params, [vid], code_version(STAGE))
-    if hit:
-        result = StageResult(STAGE, hit, True)
-    else:
-        html = report_html(store, vid)
-        with store.draft(STAGE, params, [vid], code_version(STAGE)) as d:
-            d.write_bytes("report.html", html.encode())
-            d.manifest.update({"of": vid})
-        result = StageResult(STAGE, d.id, False)
-    src = store.artefact_path(result.id, "report.html")
-    out_dir = Path(out_dir) if out_dir is not None else Path(store.root) / "reports"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    dst = out_dir / f"{vid}.html"
-    if not dst.exists() or dst.stat().st_size != Path(src).stat().st_size:
-        shutil.copyfile(src, dst)
-    log.info("report of %s: %s", vid, dst)
-    return result, dst

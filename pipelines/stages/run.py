@@ -15,9 +15,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.pipelines.campaign import Campaign
+from workbench.pipelines.config.campaign import Campaign
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.stage_acquire import StageResult
+from workbench.pipelines.stages.engine import StageResult
 
 log = logging.getLogger(__name__)
 
@@ -37,18 +37,54 @@ class RunSummary:
         return sum(not r.cached for r in self.results)
 
 
+def preflight(campaign: Campaign) -> None:
+    """Resolve everything ``campaign`` refers to before anything runs, so that a typo fails in
+    under a second rather than after minutes of acquisition: the rig (URL form, replay file), the
+    rig-parameter file, the spec file, the loop-shaping structure, the scenario set and the
+    baselines. Raises :class:`PipelineError` (or the library's own error) naming the field."""
+    from workbench.pipelines.config.scenarios import load_scenarios
+    from workbench.pipelines.stages.acquire import check_size, load_rig_params, parse_rig_ref
+    from workbench.pipelines.stages.design import spec_key
+    from workbench.pipelines.stages.validate import BASELINES
+
+    where = f"campaign {campaign.name!r}"
+    parse_rig_ref(campaign.acquire.rig)
+    if campaign.acquire.rig_params and not Path(campaign.acquire.rig_params).is_file():
+        raise PipelineError(f"{where}: acquire.rig_params: no such file {campaign.acquire.rig_params!r}")
+    check_size(campaign.acquire, load_rig_params(campaign.acquire.rig_params).ts_s)
+    spec_key(campaign.design.spec)
+    if campaign.design.spec != "paper":
+        from workbench.pipelines.stages.design import load_spec
+
+        load_spec(campaign.design.spec)
+    if campaign.design.structure != "paper":
+        from workbench.pipelines.stages.design import structure_names
+
+        names = structure_names()
+        if campaign.design.structure not in names:
+            raise PipelineError(f"{where}: design.structure {campaign.design.structure!r} is not one of "
+                                f"{', '.join(names)}")
+    load_scenarios(campaign.validate.scenarios)
+    unknown = set(campaign.validate.baselines) - set(BASELINES)
+    if unknown:
+        raise PipelineError(f"{where}: validate.baselines: unknown {sorted(unknown)}; valid: {', '.join(BASELINES)}")
+
+
 def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), progress_factory=None,
                  report_dir: Path | None = None) -> RunSummary:
-    """Run every stage of ``campaign``; returns the results with the report's path."""
-    from workbench.pipelines.report import build_report
-    from workbench.pipelines.stage_acquire import acquire
-    from workbench.pipelines.stage_design import design
-    from workbench.pipelines.stage_identify import identify
-    from workbench.pipelines.stage_validate import validate
+    """Run every stage of ``campaign``; returns the results with the report's path.
+
+    Everything the campaign refers to is checked first (:func:`preflight`)."""
+    from workbench.pipelines.stages.acquire import acquire
+    from workbench.pipelines.stages.design import design
+    from workbench.pipelines.stages.identify import identify
+    from workbench.pipelines.stages.report import build_report
+    from workbench.pipelines.stages.validate import validate
 
     unknown = set(force) - set(STAGES)
     if unknown:
         raise PipelineError(f"--force: unknown stage(s) {sorted(unknown)}; stages are {', '.join(STAGES)}")
+    preflight(campaign)
     summary = RunSummary(campaign=campaign.name)
 
     def timed(stage, fn):
@@ -83,6 +119,11 @@ def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), prog
 
 
 def _summary_rows(store, validate_id: str) -> list[dict]:
-    """The validation's own ``summary`` table (one row per scenario and controller), as dicts."""
-    summary = store.load(validate_id).tables["summary"]
-    return summary.to_dict(orient="records")
+    """The validation's own summary (one row per scenario and controller), as dicts.
+
+    Read from ``summary.json`` (no pandas on a cache hit); versions made before it existed have
+    only the ``summary`` table."""
+    v = store.load(validate_id)
+    if "summary" in v.json:
+        return list(v.json["summary"])
+    return v.tables["summary"].to_dict(orient="records")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -29,16 +28,6 @@ figcaption { font-size: .85rem; color: #56606b; }
 .note { background: #fff8e1; border-left: 4px solid #f0b400; padding: .5rem .8rem; }
 code { background: #f2f4f7; padding: 0 .2rem; }
 """
-
-
-def figure_png(fig, dpi: int = 110) -> bytes:
-    """A matplotlib figure as PNG bytes (the figure is closed afterwards)."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
 
 
 @dataclass

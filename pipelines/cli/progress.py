@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterator
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from workbench.pipelines.cli import stderr
+from workbench.pipelines.cli.app import stderr
 
 ProgressFn = Callable[[int, int], None]
 
@@ -26,9 +26,3 @@ def progress_bar(description: str, *, enabled: bool = True) -> Iterator[Progress
             prog.update(task, completed=done, total=total)
 
         yield update
-
-
-@contextlib.contextmanager
-def no_progress(_description: str) -> Iterator[None]:
-    """The ``progress_factory`` to use when none is given: no bar, the runners get ``None``."""
-    yield None

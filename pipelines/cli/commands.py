@@ -12,8 +12,8 @@ from pathlib import Path
 
 import typer
 
-from workbench.pipelines.cli import app, state, stderr, stdout
-from workbench.pipelines.progress import progress_bar
+from workbench.pipelines.cli.app import app, state, stderr, stdout
+from workbench.pipelines.cli.progress import progress_bar
 
 rig_app = typer.Typer(help="Serve or inspect rigs.", no_args_is_help=True, rich_markup_mode="markdown")
 app.add_typer(rig_app, name="rig")
@@ -62,9 +62,9 @@ def acquire(
     The defaults reproduce the seed paper's experiments: 30, 50 and 75 kN/m, an 8-bit PRBS of
     +/-0.5 duty about 0.45 with a 0.3 s bit period and 3 periods, at a 5 kN preload.
     """
-    from workbench.pipelines.campaign import load_campaign
-    from workbench.pipelines.config import check_fields
-    from workbench.pipelines.stage_acquire import acquire as run_acquire
+    from workbench.pipelines.config.campaign import load_campaign
+    from workbench.pipelines.config.fields import check_fields
+    from workbench.pipelines.stages.acquire import acquire as run_acquire
 
     plan = load_campaign(campaign).acquire
     prbs_changes = {k: v for k, v in dict(n_bits=n_bits, amplitude=amplitude, bit_period_s=bit_period_s,
@@ -107,11 +107,11 @@ def identify(
     Writes models.parquet, frf.parquet, family.json and the figures (measured against simulated
     force, and the frequency responses of all experiments with their models).
     """
-    from workbench.pipelines.campaign import IdentifyOptions
-    from workbench.pipelines.config import check_fields
+    from workbench.pipelines.config.campaign import IdentifyOptions
+    from workbench.pipelines.config.fields import check_fields
     from workbench.pipelines.errors import PipelineError
-    from workbench.pipelines.stage_identify import identify as run_identify
-    from workbench.pipelines.stage_identify import identify_import
+    from workbench.pipelines.stages.identify import identify as run_identify
+    from workbench.pipelines.stages.identify import identify_import
 
     options = IdentifyOptions(structure=structure, confidence=confidence)
     check_fields(options, "identify")
@@ -157,8 +157,8 @@ def design_new(
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Design G and F for FAMILY: templates, bounds, loop shaping, prefilter, check, discretisation."""
-    from workbench.pipelines.campaign import DesignOptions
-    from workbench.pipelines.stage_design import design as run_design
+    from workbench.pipelines.config.campaign import DesignOptions
+    from workbench.pipelines.stages.design import design as run_design
 
     result = run_design(state(ctx).store(), family, DesignOptions(spec=spec, structure=structure, seed=seed),
                         force=force)
@@ -179,7 +179,7 @@ def design_check(
 
     Exit code 0 when every spec holds, 3 when the check ran and found violations.
     """
-    from workbench.pipelines.stage_design import check_command
+    from workbench.pipelines.stages.design import check_command
 
     report = check_command(state(ctx).store(), family=family, controller=controller, spec=spec,
                            n_omega=n_omega)
@@ -218,8 +218,8 @@ def validate(
     Writes validation.mcap (every run, every channel), metrics.parquet (one row per step) and the
     figures. Exits 2 when a run was stopped by the safety supervisor (the data is kept).
     """
-    from workbench.pipelines.campaign import ValidateOptions
-    from workbench.pipelines.stage_validate import validate as run_validate
+    from workbench.pipelines.config.campaign import ValidateOptions
+    from workbench.pipelines.stages.validate import validate as run_validate
 
     names = tuple(b.strip() for b in baselines.split(",") if b.strip())
     st = state(ctx)
@@ -244,8 +244,8 @@ def run(
 
     from rich.table import Table
 
-    from workbench.pipelines.campaign import load_campaign
-    from workbench.pipelines.stage_run import run_campaign
+    from workbench.pipelines.config.campaign import load_campaign
+    from workbench.pipelines.stages.run import run_campaign
 
     t0 = time.perf_counter()
     st = state(ctx)
@@ -270,9 +270,17 @@ def run(
         table.add_column(col)
     for row in summary.summary_rows:
         table.add_row(row["scenario"], row["controller"], str(row["steps"]), str(row["passed"]),
-                      str(row["limited"]), f"{row['worst_overshoot_pct']:.1f}", f"{row['worst_sse_pct']:.2f}")
+                      str(row["limited"]), _number(row["worst_overshoot_pct"], ".1f"),
+                      _number(row["worst_sse_pct"], ".2f"))
     stdout.print(table)
     stdout.print(f"report: {summary.report_path}")
+
+
+def _number(value, spec: str) -> str:
+    """``value`` formatted, or "-" when it is missing (None from JSON, NaN from a table)."""
+    if value is None or value != value:
+        return "-"
+    return format(value, spec)
 
 
 @app.command()
@@ -283,7 +291,7 @@ def report(
     force: bool = typer.Option(False, "--force", help="Rebuild even when cached."),
 ) -> None:
     """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
-    from workbench.pipelines.report import build_report
+    from workbench.pipelines.stages.report import build_report
 
     result, path = build_report(state(ctx).store(), version, force=force, out_dir=out)
     typer.echo(f"{result.id}\t{path}")
@@ -353,7 +361,7 @@ def energy(
     """
     from rich.table import Table
 
-    from workbench.pipelines.stage_energy import energy as run_energy
+    from workbench.pipelines.stages.energy import energy as run_energy
 
     names = tuple(t.strip() for t in tests.split(",") if t.strip())
     store = state(ctx).store()

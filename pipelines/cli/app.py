@@ -25,7 +25,8 @@ from rich.logging import RichHandler
 from rich.markup import escape
 from typer.core import TyperGroup
 
-DIST_NAME = "hybrid-actuator-workbench"
+from workbench.pipelines import DIST_NAME
+
 DEFAULT_STORE = "./workbench-data"
 
 stderr = Console(stderr=True)
@@ -104,12 +105,12 @@ def domain_errors() -> tuple[type[BaseException], ...]:
     for module, names in (
         ("workbench.datasets", ("StoreError",)),
         ("workbench.rig", ("RigError", "RigParamError", "SafetyAbort", "SignalError")),
-        ("workbench.pipelines.energy", ("EnergyTestError",)),
+        ("workbench.pipelines.analysis.energy", ("EnergyTestError",)),
         ("workbench.design.pid", ("PidParamError",)),
         ("workbench.ident", ("IdentificationError", "IdentDataError")),
         ("workbench.design", ("SpecError", "DesignInfeasibleError", "DesignError")),
         ("workbench.pipelines.errors", ("PipelineError",)),
-        ("workbench.pipelines.records", ("RecordError",)),
+        ("workbench.pipelines.io.records", ("RecordError",)),
     ):
         mod = sys.modules.get(module)  # a module that was never imported cannot have raised
         if mod is None:
@@ -118,10 +119,25 @@ def domain_errors() -> tuple[type[BaseException], ...]:
     return tuple(classes)
 
 
+def _results_only_on_stdout() -> None:
+    """Point file descriptor 1 at stderr and give Python's ``sys.stdout`` a private copy of the
+    real stdout: what native code prints (LAPACK's ``** On entry to ...``, numba or OpenMP
+    warnings) then lands on stderr, and stdout carries only the results this CLI prints."""
+    try:
+        sys.stdout.flush()
+        results_fd = os.dup(1)
+        os.dup2(2, 1)
+    except OSError:  # no usable descriptors (an embedding host): leave them as they are
+        return
+    sys.stdout = os.fdopen(results_fd, "w", buffering=1, encoding=sys.stdout.encoding or "utf-8",
+                           errors="backslashreplace", closefd=True)
+
+
 def main() -> None:
     """Console-script entry point."""
+    _results_only_on_stdout()
     app()
 
 
 # Commands live in their own modules; importing them registers them on ``app``.
-from workbench.pipelines import commands, store_commands  # noqa: E402,F401
+from workbench.pipelines.cli import commands, store_commands  # noqa: E402,F401

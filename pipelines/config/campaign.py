@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.design import paper
-from workbench.pipelines.config import check_fields, field, from_mapping, load_toml, to_mapping
+from workbench.pipelines.config.fields import check_fields, field, from_mapping, load_toml, to_mapping
 
 
 @dataclass(frozen=True)

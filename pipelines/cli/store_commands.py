@@ -16,7 +16,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.tree import Tree
 
-from workbench.pipelines.cli import app, state, stdout
+from workbench.pipelines.cli.app import app, state, stdout
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """Figures of the energy comparison (the seed paper's Figs. 5–8), from an EnergyComparison.
 
-Each function takes the result of :func:`workbench.pipelines.energy.compare_energy` and returns a
+Each function takes the result of :func:`workbench.pipelines.analysis.energy.compare_energy` and returns a
 :class:`matplotlib.figure.Figure` (Agg canvas, nothing shown, nothing written); the caller saves
 it. Forces are drawn in the paper's unit (daN, converted via :mod:`workbench.design.paper`),
 pressures in MPa, flows in L/min.
@@ -19,7 +19,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
-from workbench.pipelines.energy import HYBRID_ACCOUNTINGS, VALVE_ACCOUNTINGS, CaseComparison, EnergyComparison
+from workbench.pipelines.analysis.energy import (
+    HYBRID_ACCOUNTINGS,
+    VALVE_ACCOUNTINGS,
+    CaseComparison,
+    EnergyComparison,
+)
 
 _PA_PER_MPA = 1e6
 _M3_S_PER_L_MIN = 1e-3 / 60.0

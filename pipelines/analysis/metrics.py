@@ -61,7 +61,7 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
 
     ``min_transit_s[i]`` is the shortest time in which the actuator can bring the force from the
     step's start to its target at all (full duty from rest, see
-    ``workbench.pipelines.stage_validate.min_transit_time_s``). A step whose window is shorter than
+    ``workbench.pipelines.stages.validate.min_transit_time_s``). A step whose window is shorter than
     that transit plus the spec's settling time ``settle_s`` cannot physically be completed within
     its duration; if the response indeed did not settle, the step is slew-limited: its metrics are
     reported with the reason and it is not counted as a failure. A step that settled, or whose duty

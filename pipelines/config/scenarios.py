@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.design import paper
-from workbench.pipelines.config import check_fields, field, from_mapping, load_toml
+from workbench.pipelines.config.fields import check_fields, field, from_mapping, load_toml
 from workbench.pipelines.errors import CampaignError
 
 

@@ -12,23 +12,25 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from workbench.design import paper
-from workbench.pipelines.campaign import IdentifyOptions
+from workbench.pipelines.config.campaign import IdentifyOptions
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.html import figure_png
-from workbench.pipelines.provenance import code_version, environment
-from workbench.pipelines.stage_acquire import StageResult
+from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
 STAGE = "identify"
 STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
+STAGE_DEF = Stage(STAGE, __name__)
 
 
 def _experiment(store, ref: str):
@@ -55,6 +57,8 @@ def _experiment(store, ref: str):
 
 def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
     """The identified K1, Tp1, Tp2 in the paper's units next to the paper's ranges (section 4.1)."""
+    import pandas as pd
+
     k_lo, k_hi = paper.PAPER_K1_RANGE
     t1_lo, t1_hi = paper.PAPER_TP1_RANGE_S
     t2_lo, t2_hi = paper.PAPER_TP2_RANGE_S
@@ -74,19 +78,19 @@ def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
 
 def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
     """Identify every acquisition of ``acq_refs`` and build the family; one store version."""
-    from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
-    from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
-
     ids = [store.resolve(r) for r in acq_refs]
     if len(set(ids)) != len(ids):
         raise PipelineError(f"an acquisition is listed twice: {ids}")
     params = {"structure": options.structure, "confidence": options.confidence}
-    cv = code_version(STAGE)
-    if not force:
-        hit = store.find_cached(STAGE, params, ids, cv)
-        if hit:
-            return StageResult(STAGE, hit, True)
-    t0 = time.perf_counter()
+    return execute(store, STAGE_DEF, params, ids, lambda: _compute(store, ids, options), force=force)
+
+
+def _compute(store, ids: list[str], options: IdentifyOptions) -> Artefacts:
+    import pandas as pd
+
+    from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
+    from workbench.pipelines.figures.ident import plot_fit, plot_frequency_responses
+
     exps = [_experiment(store, i) for i in ids]
     exps.sort(key=lambda e: e[2])  # by stiffness
     models, frfs, extra, consistency = [], [], [], []
@@ -117,41 +121,36 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
     ptable = paper_table(models_df)
     fam = family.to_dict()
     fam["acquisitions"] = [e[0] for e in exps]
-    with store.draft(STAGE, params, ids, cv) as d:
-        d.write_table("models", models_df, units={"stiffness_n_per_m": "N/m", "k": "N/duty", "k_std": "N/duty",
-                                                  "t1_s": "s", "t1_s_std": "s", "t2_s": "s", "t2_s_std": "s",
-                                                  "td_s": "s", "tz_s": "s", "t_sum_s": "s", "t_prod_s2": "s^2",
-                                                  "fit_percent": "%", "noise_std": "N", "ts_s": "s"})
-        d.write_table("frf", family.frf_table(), units={"omega_rad_s": "rad/s", "mag_db": "dB", "phase_deg": "deg",
-                                                        "stiffness_n_per_m": "N/m"})
-        d.write_table("paper", ptable, units={"stiffness_kN_per_m": "kN/m", "K1_paper_units": "daN/duty",
-                                              "Tp1_s": "s", "Tp2_s": "s", "fit_percent": "%"})
-        d.write_table("consistency", pd.DataFrame(consistency), units={})
-        if extra:
-            d.write_table("structure_" + options.structure, _models_df(extra), units={})
-        d.write_json("family", fam)
-        figures = {}
-        for (_vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
-            name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
-            d.write_bytes(name, figure_png(plot_fit(m, u, y, title=f"{label}: measured and simulated force "
-                                                                   f"(P2, fit {m.fit_percent:.1f} %)")))
-            figures[name] = f"Identification at {label}: measured against simulated force (the paper's Fig. 10)"
-        d.write_bytes("fig_frf.png", figure_png(plot_frequency_responses(models, frfs,
-                                                                         labels=[e[1] for e in exps])))
-        figures["fig_frf.png"] = "Frequency responses of every experiment with its model (the paper's Fig. 11)"
-        d.manifest.update({
-            "acquisitions": ids,
-            "envelope": fam["envelope"],
-            "nominal_params": fam["nominal_params"],
-            "merge": fam["merge"],
-            "joint": None if joint is None else joint.to_dict(),
-            "figures": figures,
-            "report_tables": ["paper", "models", "consistency"],
-            "notes": _notes(models, fam, consistency),
-            "wall_time_s": time.perf_counter() - t0,
-            "environment": environment(),
-        })
-    return StageResult(STAGE, d.id, False)
+    art = Artefacts()
+    art.table("models", models_df, units={"stiffness_n_per_m": "N/m", "k": "N/duty", "k_std": "N/duty",
+                                              "t1_s": "s", "t1_s_std": "s", "t2_s": "s", "t2_s_std": "s",
+                                              "td_s": "s", "tz_s": "s", "t_sum_s": "s", "t_prod_s2": "s^2",
+                                              "fit_percent": "%", "noise_std": "N", "ts_s": "s"})
+    art.table("frf", family.frf_table(), units={"omega_rad_s": "rad/s", "mag_db": "dB", "phase_deg": "deg",
+                                                    "stiffness_n_per_m": "N/m"})
+    art.table("paper", ptable, units={"stiffness_kN_per_m": "kN/m", "K1_paper_units": "daN/duty",
+                                          "Tp1_s": "s", "Tp2_s": "s", "fit_percent": "%"})
+    art.table("consistency", pd.DataFrame(consistency), units={})
+    if extra:
+        art.table("structure_" + options.structure, _models_df(extra), units={})
+    art.json["family"] = fam
+    for (_vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
+        name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
+        fig = plot_fit(m, u, y, title=f"{label}: measured and simulated force (P2, fit {m.fit_percent:.1f} %)")
+        art.figure(name, figure_png(fig),
+                   f"Identification at {label}: measured against simulated force (the paper's Fig. 10)")
+    art.figure("fig_frf.png", figure_png(plot_frequency_responses(models, frfs, labels=[e[1] for e in exps])),
+               "Frequency responses of every experiment with its model (the paper's Fig. 11)")
+    art.manifest.update({
+        "acquisitions": ids,
+        "envelope": fam["envelope"],
+        "nominal_params": fam["nominal_params"],
+        "merge": fam["merge"],
+        "joint": None if joint is None else joint.to_dict(),
+        "report_tables": ["paper", "models", "consistency"],
+        "notes": _notes(models, fam, consistency),
+    })
+    return art
 
 
 def _consistency_row(c) -> dict:
@@ -164,6 +163,8 @@ def _consistency_row(c) -> dict:
 
 
 def _models_df(models) -> pd.DataFrame:
+    import pandas as pd
+
     return pd.DataFrame([{"label": m.label, "structure": m.structure, "k": m.k, "t1_s": m.t1_s, "t2_s": m.t2_s,
                           "td_s": m.td_s, "tz_s": m.tz_s, "zeta": m.zeta, "wn_rad_s": m.wn_rad_s,
                           "fit_percent": m.fit_percent, "aic": m.aic, "bic": m.bic,
@@ -194,8 +195,7 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
     what users of ``procest`` do with such records). Every structure of :data:`STRUCTURES` is
     fitted and compared by AIC; the requested one is the headline model.
     """
-    from workbench.ident import fit_p2, select_structure
-    from workbench.pipelines.records import read_record
+    from workbench.pipelines.io.records import read_record
 
     path = Path(path)
     cols = tuple(int(c) if str(c).isdigit() else c for c in (input_col, output_col))
@@ -203,11 +203,14 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     params = {"file_sha256": digest, "file_name": path.name, "input_col": str(input_col),
               "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure, "detrend": detrend}
-    cv = code_version(STAGE)
-    if not force:
-        hit = store.find_cached(STAGE, params, [], cv)
-        if hit:
-            return StageResult(STAGE, hit, True, label=path.name)
+    return execute(store, STAGE_DEF, params, [], lambda: _compute_import(path, rec, ts_s, output_col, options,
+                                                                         detrend), force=force, label=path.name)
+
+
+def _compute_import(path: Path, rec, ts_s: float, output_col, options: IdentifyOptions, detrend: bool) -> Artefacts:
+    from workbench.ident import fit_p2, select_structure
+    from workbench.pipelines.figures.ident import plot_fit
+
     u, y = np.asarray(rec.u, dtype=float), np.asarray(rec.y, dtype=float)
     if detrend:
         u, y = u - u.mean(), y - y.mean()
@@ -223,15 +226,14 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
     head = next((m for m in fits if m.structure == options.structure), best)
     table = _models_df(fits)
     table["preferred_by_aic"] = table["structure"] == best.structure
-    with store.draft(STAGE, params, [], cv) as d:
-        d.write_table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s",
-                                              "fit_percent": "%"})
-        d.write_json("model", head.to_dict())
-        from workbench.pipelines.figures_ident import plot_fit
-
-        d.write_bytes("fig_fit.png", figure_png(plot_fit(head, u, y, y_label=str(output_col))))
-        d.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
-                           "detrended": detrend, "failed_structures": sorted(set(STRUCTURES) - {m.structure for m in fits}),
-                           "figures": {"fig_fit.png": f"{path.name}: measured against simulated ({head.structure})"},
-                           "report_tables": ["models"], "notes": list(head.warnings)})
-    return StageResult(STAGE, d.id, False, label=f"{path.name}: {head.structure} (AIC prefers {best.structure})")
+    art = Artefacts(label=f"{path.name}: {head.structure} (AIC prefers {best.structure})")
+    art.table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s",
+                                      "fit_percent": "%"})
+    art.json["model"] = head.to_dict()
+    art.figure("fig_fit.png", figure_png(plot_fit(head, u, y, y_label=str(output_col))),
+               f"{path.name}: measured against simulated ({head.structure})")
+    art.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
+                         "detrended": detrend,
+                         "failed_structures": sorted(set(STRUCTURES) - {m.structure for m in fits}),
+                         "report_tables": ["models"], "notes": list(head.warnings)})
+    return art

@@ -65,9 +65,9 @@ def _column(table: np.ndarray, names: list[str] | None, col: str | int, path: Pa
 
 def _read_text(path: Path, delimiter: str | None) -> tuple[np.ndarray, list[str] | None]:
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not a header
     except UnicodeDecodeError as exc:
-        raise RecordError(path, f"not a text file ({exc})") from exc
+        raise RecordError(path, f"not a UTF-8 text file ({exc})") from None
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith(("#", "%"))]
     if not lines:
         raise RecordError(path, "the file holds no data rows")
@@ -79,6 +79,10 @@ def _read_text(path: Path, delimiter: str | None) -> tuple[np.ndarray, list[str]
     except ValueError:
         names = first
         lines = lines[1:]
+    repeated = sorted({n for n in names if names.count(n) > 1}) if names else []
+    if repeated:
+        raise RecordError(path, f"the header repeats column name(s) {', '.join(map(repr, repeated))}; "
+                                "rename them or give columns by index")
     rows = []
     width = None
     for i, ln in enumerate(lines):
@@ -116,15 +120,20 @@ def read_record(path: str | Path, *, input_col: str | int, output_col: str | int
     path = Path(path)
     if not path.is_file():
         raise RecordError(path, "no such file")
+    if str(input_col) == str(output_col):
+        raise RecordError(path, f"the input and the output are the same column ({input_col!r})", input_col)
     ext = path.suffix.lower()
     t = None
     if ext == ".mat":
         import scipy.io
 
+        if path.stat().st_size == 0:
+            raise RecordError(path, "the file is empty (expected a MATLAB .mat file)")
         try:
             data = scipy.io.loadmat(str(path))
-        except (ValueError, NotImplementedError, OSError) as exc:
-            raise RecordError(path, f"cannot read as a MATLAB file: {exc}") from exc
+        except Exception as exc:  # noqa: BLE001 - scipy raises IndexError, MatReadError, ... on non-MAT input
+            raise RecordError(path, f"cannot read as a MATLAB file ({type(exc).__name__}: {exc}); "
+                                    "is it a text file? save it as .csv or .dat") from None
         avail = sorted(k for k in data if not k.startswith("__"))
 
         def var(name: str | int) -> np.ndarray:
@@ -152,6 +161,8 @@ def read_record(path: str | Path, *, input_col: str | int, output_col: str | int
         raise RecordError(path, f"unsupported extension {ext!r} (expected .csv, .dat, .txt or .mat)")
     if u.size != y.size:
         raise RecordError(path, f"input has {u.size} samples but output has {y.size}")
+    if in_name == out_name:
+        raise RecordError(path, f"the input and the output are the same column ({in_name!r})", input_col)
     if t is not None:
         if t.size != u.size:
             raise RecordError(path, f"time has {t.size} samples but input has {u.size}")

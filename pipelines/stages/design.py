@@ -1,0 +1,237 @@
+"""The design stage: QFT controller G and prefilter F regenerated from a plant family.
+
+Templates of the family at the design frequencies, exact bounds on the Nichols chart, automatic
+loop shaping (least cost of feedback meeting every bound), the prefilter, the dense verification
+over the whole family, discretisation at Ts with anti-windup coefficients, and the same
+verification of the paper's published G and F for comparison. The family is an identify version's
+``family.json`` (its envelope box) or the seed paper's own family (``paper``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from pathlib import Path
+
+from workbench.pipelines.config.campaign import DesignOptions
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory
+
+log = logging.getLogger(__name__)
+
+STAGE = "design"
+
+
+def family_source(store, ref: str) -> tuple[str, list[str]]:
+    """``("paper", [])`` or ``(identify id, [id])``: which family ``ref`` names, checked without
+    building it (the cache lookup must not pay for python-control)."""
+    if ref == "paper":
+        return "paper", []
+    vid = store.resolve(ref)
+    info = store.show(vid)
+    names = {a["name"] for a in info.get("artefacts", [])}
+    if info["stage"] != "identify" or "family.json" not in names:
+        raise PipelineError(f"{vid} is a {info['stage']} version without a family.json; design takes an "
+                            "identify version or 'paper'")
+    return vid, [vid]
+
+
+def load_family(store, ref: str):
+    """(family, description dict, input ids) for ``paper`` or an identify version."""
+    from workbench.design import p2_family
+    from workbench.design.paper import paper_family
+
+    source, inputs = family_source(store, ref)
+    if source == "paper":
+        return paper_family(), {"source": "paper", "name": "the seed paper's Eq. (2)"}, []
+    v = store.load(source)
+    fam = v.json["family"]
+    env = fam["envelope"]
+    nom = fam["nominal_params"]
+    family = p2_family(tuple(env["k"]), tuple(env["t1_s"]), tuple(env["t2_s"]),
+                       nominal={"k": nom["k"], "t1": nom["t1_s"], "t2": nom["t2_s"]}, name=f"identified_{source}")
+    return family, {"source": source, "envelope": env, "nominal": nom, "confidence": fam["confidence"]}, inputs
+
+
+def spec_key(ref: str) -> dict[str, str]:
+    """What identifies a spec in a cache key without parsing it: ``paper`` (its values are code in
+    ``workbench.design.paper``, so part of the code version) or the file's name and sha256."""
+    if ref == "paper":
+        return {"spec": "paper"}
+    path = Path(ref)
+    if not path.is_file():
+        raise PipelineError(f"spec {ref!r}: no such file (use 'paper' or a spec TOML file)")
+    return {"spec_file": path.name, "spec_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def load_spec(ref: str):
+    from workbench.design import Spec
+    from workbench.design.paper import paper_spec
+
+    if ref == "paper":
+        return paper_spec()
+    path = Path(ref)
+    if not path.is_file():
+        raise PipelineError(f"spec {ref!r}: no such file (use 'paper' or a spec TOML file)")
+    return Spec.from_toml(path)
+
+
+def structure_names() -> tuple[str, ...]:
+    """The loop-shaping structures the design library offers."""
+    from workbench.design import STRUCTURES
+
+    return tuple(STRUCTURES)
+
+
+def paper_controllers():
+    from workbench.design.paper import paper_f, paper_g
+
+    return paper_g(), paper_f()
+
+
+def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
+    from workbench.design import FeedbackCost
+    from workbench.design.check import tf_coeffs
+
+    num, den = tf_coeffs(G)
+    return FeedbackCost(family, ts_s)(num, den)
+
+
+STAGE_DEF = Stage(STAGE, __name__)
+
+
+def design(store, family_ref: str, options: DesignOptions, *, force: bool = False) -> StageResult:
+    """Design G and F for the family; one store version with bounds, controller, analysis, figures."""
+    source, inputs = family_source(store, family_ref)
+    params = {"family": source, **spec_key(options.spec), "structure": options.structure, "seed": options.seed}
+    return execute(store, STAGE_DEF, params, inputs, lambda: _compute(store, family_ref, options), force=force)
+
+
+def _compute(store, family_ref: str, options: DesignOptions) -> Artefacts:
+    import pandas as pd
+
+    from workbench.design import bounds, check, controller_dict, loopshape, prefilter, templates
+    from workbench.pipelines.figures.design import closed_loop_envelopes, nichols_bounds, step_envelope
+
+    family, fam_info, _inputs = load_family(store, family_ref)
+    spec = load_spec(options.spec)
+    timings = {}
+    tic = time.perf_counter()
+    tpl = templates(family, spec.omegas_rad_s)
+    timings["templates_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    bnd = bounds(tpl, spec)
+    timings["bounds_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed)
+    timings["loopshape_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    pf = prefilter(family, shaped.G, spec, seed=options.seed)
+    timings["prefilter_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    report = check(family, shaped.G, pf.F, spec)
+    g_paper, f_paper = paper_controllers()
+    report_paper = check(family, g_paper, f_paper, spec)
+    timings["check_s"] = time.perf_counter() - tic
+    cost, hf = shaped.cost, shaped.hf_gain
+    cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
+    comparison = pd.DataFrame([
+        {"controller": "designed", "passed": report.passed, "n_failed": len(report.failed()),
+         "noise_rms_gain_duty_per_n": cost, "hf_gain_duty_per_n": hf},
+        {"controller": "paper Eq. (8)/(9)", "passed": report_paper.passed, "n_failed": len(report_paper.failed()),
+         "noise_rms_gain_duty_per_n": cost_paper, "hf_gain_duty_per_n": hf_paper},
+    ])
+    ctrl = controller_dict(shaped.G, pf.F, spec.ts_s, structure_params={
+        "G": shaped.structure_params(), "F": pf.structure_params()})
+    art = Artefacts()
+    art.table("bounds", bnd.to_frame(), units={"omega_rad_s": "rad/s", "phase_deg": "deg",
+                                               "lo_db": "dB", "hi_db": "dB"})
+    art.table("nominal", bnd.nominal_frame(), units={})
+    art.table("templates", tpl.to_frame(), units={"omega_rad_s": "rad/s", "phase_deg": "deg", "mag_db": "dB"})
+    art.table("analysis", report.per_frequency, units={"omega_rad_s": "rad/s"})
+    art.table("check", report.to_frame().astype({"params": str}), units={})
+    art.table("check_paper", report_paper.to_frame().astype({"params": str}), units={})
+    art.table("comparison", comparison, units={"noise_rms_gain_duty_per_n": "duty/N",
+                                               "hf_gain_duty_per_n": "duty/N"})
+    art.json["controller"] = ctrl
+    art.json["spec"] = spec.to_dict()
+    art.json["check"] = report.to_dict()
+    art.json["check_paper"] = report_paper.to_dict()
+    tic = time.perf_counter()
+    for name, fig, caption in (
+        ("fig_nichols.png", nichols_bounds(bnd, G=shaped.G, family=family),
+         "Bounds of every design frequency and the shaped nominal loop on the Nichols chart (the paper's Fig. 15)"),
+        ("fig_closed_loop.png", closed_loop_envelopes(report, with_prefilter=False),
+         "Closed-loop magnitude envelope over the family without the prefilter, against Tu/Tl (Fig. 13)"),
+        ("fig_closed_loop_prefilter.png", closed_loop_envelopes(report, with_prefilter=True),
+         "Closed-loop magnitude envelope with the prefilter, against Tu/Tl (Fig. 14)"),
+        ("fig_step_envelope.png", step_envelope(report),
+         "Step responses of F T over the family inside the Tl/Tu envelope (Fig. 12)"),
+        ("fig_nichols_paper.png", nichols_bounds(bnd, G=g_paper, family=family),
+         "The same bounds with the paper's published G (Eq. 8)"),
+    ):
+        art.figure(name, figure_png(fig), caption)
+    timings["figures_s"] = time.perf_counter() - tic
+    art.manifest.update({
+        "family": fam_info,
+        "structure": options.structure,
+        "passed": report.passed,
+        "failed_specs": [r.spec for r in report.failed()],
+        "paper_failed_specs": [r.spec for r in report_paper.failed()],
+        "cost": {"designed": [cost, hf], "paper": [cost_paper, hf_paper]},
+        "loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s, "rounds": shaped.rounds},
+        "timings_s": timings,
+        "report_tables": ["comparison", "check", "check_paper"],
+        "notes": _notes(report, report_paper),
+    })
+    if not report.passed:
+        failed = ", ".join(r.spec for r in report.failed())
+        log.warning("design: the check failed for %s", failed)
+        art.label = "check failed: " + failed
+    return art
+
+
+def _notes(report, report_paper) -> list[str]:
+    notes = [f"Designed controller: dense check over {report.n_plants} plants and {report.n_omega} frequencies "
+             f"{'passed' if report.passed else 'FAILED'}."]
+    failed = report_paper.failed()
+    if failed:
+        notes.append("The paper's published G and F, checked the same way over this family, fail: " +
+                     "; ".join(f"{r.spec} ({r.value:.3g} against {r.limit:.3g} {r.unit})" for r in failed) + ".")
+    else:
+        notes.append("The paper's published G and F pass the same check over this family.")
+    return notes
+
+
+def check_command(store, *, family: str, controller: str, spec: str, n_omega: int):
+    """``workbench design check``: any family with any controller (``paper`` for the published one)."""
+    from workbench.design import check
+
+    if n_omega < 2:
+        raise PipelineError(f"--n-omega {n_omega}: give at least 50 frequency points (600 is the default)")
+    fam, _info, _ = load_family(store, family)
+    # about a dozen complex (n_plants x n_omega) arrays; the family has at most a few thousand plants
+    import numpy as np
+
+    n_plants = len(next(iter(fam.samples(n_edge=30, n_interior=100, rng=np.random.default_rng(1)).values())))
+    require_memory(f"a dense check over {n_plants} plants x {n_omega} frequencies", 12 * 16.0 * n_plants * n_omega)
+    sp = load_spec(spec)
+    if controller == "paper":
+        G, F = paper_controllers()
+    else:
+        vid = store.resolve(controller)
+        v = store.load(vid)
+        if "controller" not in v.json:
+            raise PipelineError(f"{vid} has no controller.json (a {v.info['stage']} version)")
+        G, F = controller_tfs(v.json["controller"])
+    return check(fam, G, F, sp, n_omega=n_omega)
+
+
+def controller_tfs(d: dict):
+    import control
+
+    G = control.tf(d["G"]["continuous"]["num"], d["G"]["continuous"]["den"])
+    F = control.tf(d["F"]["continuous"]["num"], d["F"]["continuous"]["den"]) if "F" in d else None
+    return G, F

@@ -1,0 +1,73 @@
+"""The energy stage: the hybrid actuator against a valve-controlled system (paper section 3).
+
+Both systems track the same step, sine and saw references at k = 10 kN/m with the paper's PID
+gains of Table 2; the stage stores the energy of each system under every accounting, the saving
+percentages next to the paper's, the tracking errors, the assumptions, the time series (MCAP) and
+the figures in the style of the paper's Figs. 5-8.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pandas as pd
+
+from workbench.design import paper
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.io.rigio import t_ns_of
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
+
+log = logging.getLogger(__name__)
+
+STAGE = "energy"
+TESTS = ("step", "sine", "saw")
+STAGE_DEF = Stage(STAGE, __name__)
+
+
+def energy(store, *, tests: tuple[str, ...] = TESTS, noise: bool = False, derivative_filter_s: float | None = None,
+           seed: int = 0, force: bool = False) -> StageResult:
+    unknown = set(tests) - set(TESTS)
+    if unknown or not tests:
+        raise PipelineError(f"--tests: unknown test(s) {sorted(unknown)}; valid: {', '.join(TESTS)}")
+    params = {"tests": list(tests), "noise": noise, "derivative_filter_s": derivative_filter_s, "seed": seed}
+    return execute(store, STAGE_DEF, params, [],
+                   lambda: _compute(tests, noise, derivative_filter_s, seed, params), force=force)
+
+
+def _compute(tests, noise, derivative_filter_s, seed, params) -> Artefacts:
+
+    from workbench.pipelines.analysis.energy import compare_energy
+    from workbench.pipelines.figures.energy import energy_figures
+
+    result = compare_energy(tuple(tests), noise=noise, derivative_filter_s=derivative_filter_s, seed=seed)
+    table = pd.DataFrame(result.table())
+    table["paper_saving_percent"] = [paper.PAPER_ENERGY_SAVINGS_PERCENT[t] for t in table["test"]]
+
+    def write(d) -> None:
+        with d.recording("energy", session={"stage": STAGE}, manifest={"params": params}) as mc:
+            for tc in result.tests:
+                for run in (tc.hybrid, tc.valve):
+                    cols = {k: np.asarray(v, dtype=float) for k, v in run.columns.items() if k != "t_s"}
+                    t_ns = t_ns_of(run.columns["t_s"])
+                    topic = f"/energy/{tc.test}/{run.system}"
+                    for i in range(len(t_ns)):
+                        mc.write(topic, int(t_ns[i]), {k: float(v[i]) for k, v in cols.items()})
+
+    art = Artefacts(writers=[write])
+    art.table("energy", table, units={c: ("J" if c.endswith("_j") else "%" if c.endswith("_percent")
+                                          else "N" if c.endswith("_n") else "m^3" if c.endswith("_m3")
+                                          else "") for c in table.columns if c != "test"})
+    for name, fig in energy_figures(result).items():
+        art.figure(f"{name}.png", figure_png(fig), name.replace("_", " "))
+    art.manifest.update({
+        "assumptions": result.assumptions,
+        "report_tables": ["energy"],
+        "paper_savings_percent": paper.PAPER_ENERGY_SAVINGS_PERCENT,
+        "notes": ["Savings depend mostly on two assumptions: sensor noise through an unfiltered derivative "
+                  "term (the hybrid's PWM chatter and copper loss) and whether the valve system is charged "
+                  "for a fixed pump (all excess flow over the relief) or only for the flow it draws. See "
+                  "rig/ENERGY.md."],
+    })
+    return art

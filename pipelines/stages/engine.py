@@ -1,0 +1,160 @@
+"""What every stage shares: the cache lookup, the draft, publishing, progress and the result record.
+
+A stage is a :class:`Stage` (its name and the module whose import closure is its code version) and,
+for each run, its parameters, its input version ids and a ``compute`` function that returns
+:class:`Artefacts` — tables, JSON documents, files, streamed recordings and the manifest — without
+touching the store. :func:`execute` does the rest, once for every stage:
+
+1. the code version (:func:`workbench.pipelines.stages.provenance.code_version`) and the cache
+   lookup: an unchanged stage is a hit and ``compute`` never runs (nor do its imports);
+2. ``compute()``;
+3. one draft in the store with every artefact, the manifest (plus wall time and environment), and
+   the outcome (``complete``, or ``aborted``/``incomplete`` with the reason: the data is kept);
+4. publishing (one catalog transaction; a failure discards the draft and nothing is visible).
+
+Stages never import the CLI: progress bars are handed in as a ``progress_factory(description)``
+context manager yielding a ``callback(done, total)`` or ``None`` (:func:`no_progress`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[int, int], None]
+
+
+class ProgressFactory(Protocol):
+    """``with factory("acquire 30 kN/m") as callback: callback(done, total)`` (callback may be None)."""
+
+    def __call__(self, description: str, /) -> contextlib.AbstractContextManager[ProgressFn | None]: ...
+
+
+@contextlib.contextmanager
+def no_progress(_description: str) -> Iterator[None]:
+    """The ``progress_factory`` to use when none is given: no bar, the runners get ``None``."""
+    yield None
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """What a stage run produced: the version id, whether it was a cache hit, and its status."""
+
+    stage: str
+    id: str
+    cached: bool
+    status: str = "complete"
+    reason: str = ""
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A pipeline stage: the name its versions carry and the module that computes it.
+
+    The code version is the digest of ``module``'s import closure, so it must be the module that
+    holds (or imports, possibly inside functions) everything the stage's results depend on.
+    """
+
+    name: str
+    module: str
+
+    def code_version(self) -> str:
+        from workbench.pipelines.stages.provenance import code_version
+
+        return code_version(self.module)
+
+
+@dataclass
+class Artefacts:
+    """What one run of a stage produced, before it is written: the store writes it in one draft."""
+
+    tables: dict[str, tuple[Any, dict[str, str]]] = field(default_factory=dict)
+    json: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict)
+    #: Artefacts streamed into the draft (recordings): ``write(draft)`` is called first.
+    writers: list[Callable[[Any], None]] = field(default_factory=list)
+    manifest: dict[str, Any] = field(default_factory=dict)
+    status: str = "complete"
+    reason: str = ""
+    label: str = ""
+
+    def table(self, name: str, df: Any, units: Mapping[str, str] | None = None) -> None:
+        """A pandas DataFrame stored as ``name.parquet`` with units in its schema metadata."""
+        self.tables[name] = (df, dict(units or {}))
+
+    def figure(self, name: str, png: bytes, caption: str) -> None:
+        """A PNG figure with the caption the report shows under it."""
+        self.files[name] = png
+        self.manifest.setdefault("figures", {})[name] = caption
+
+
+def available_memory_bytes() -> int:
+    """Memory the machine can give now (``MemAvailable``; total physical memory where unknown)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import os
+
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
+
+def require_memory(what: str, need_bytes: float, *, fraction: float = 0.5) -> None:
+    """Refuse (before allocating anything) work whose estimated memory exceeds ``fraction`` of
+    what is available, with the estimate in the message."""
+    from workbench.pipelines.errors import PipelineError
+
+    have = available_memory_bytes()
+    if need_bytes > fraction * have:
+        raise PipelineError(f"{what} would need about {need_bytes / 2**30:.1f} GiB of memory; "
+                            f"{have / 2**30:.1f} GiB are available (limit {100 * fraction:.0f} %): "
+                            "make it smaller")
+
+
+def execute(store: Any, stage: Stage, params: Mapping[str, Any], inputs: Sequence[str],
+            compute: Callable[[], Artefacts], *, force: bool = False, cacheable: bool = True,
+            label: str = "") -> StageResult:
+    """Find ``stage`` with ``params`` and ``inputs`` in the cache, or compute and publish it.
+
+    ``force`` recomputes (and a publish of the same key repairs missing or damaged objects);
+    ``cacheable=False`` never looks the key up (an experiment on a real rig: the world may have
+    changed). Errors raised by ``compute`` propagate and leave nothing in the store.
+    """
+    cv = stage.code_version()
+    if cacheable and not force:
+        hit = store.find_cached(stage.name, params, list(inputs), cv)
+        if hit:
+            log.info("%s %s: cache hit %s", stage.name, label, hit)
+            return StageResult(stage.name, hit, True, label=label)
+    t0 = time.perf_counter()
+    art = compute()
+    with store.draft(stage.name, params, list(inputs), cv) as d:
+        for write in art.writers:
+            write(d)
+        for name, (df, units) in art.tables.items():
+            d.write_table(name, df, units=units)
+        for name, obj in art.json.items():
+            d.write_json(name, obj)
+        for name, data in art.files.items():
+            d.write_bytes(name, data)
+        d.manifest.update(art.manifest)
+        d.manifest.setdefault("wall_time_s", time.perf_counter() - t0)
+        if "environment" not in d.manifest:
+            from workbench.pipelines.stages.provenance import environment
+
+            d.manifest["environment"] = environment()
+        if art.status != "complete":
+            d.status = art.status
+            d.reason = art.reason
+    log.info("%s %s: %s %s", stage.name, art.label or label, d.id, art.status)
+    return StageResult(stage.name, d.id, False, art.status, art.reason, art.label or label)
