@@ -67,9 +67,9 @@ class CheckReport:
         return [r for r in self.rows if r.checked and not r.passed]
 
     def to_dict(self) -> dict:
-        def clean(v):
+        def clean(v):  # strict JSON: a non-finite number is null
             if isinstance(v, float) and not math.isfinite(v):
-                return str(v)
+                return None
             return v
         rows = [{k: clean(v) for k, v in asdict(r).items()} for r in self.rows]
         return {"passed": self.passed, "n_plants": self.n_plants, "n_omega": self.n_omega,

@@ -33,22 +33,46 @@ stderr = Console(stderr=True)
 stdout = Console()
 
 class _WorkbenchGroup(TyperGroup):
-    """Turns domain errors into one line on stderr and exit code 1, under CliRunner too."""
+    """One exit-code table for every command (:class:`~workbench.pipelines.cli.output.ExitCode`).
+
+    Domain errors (the user's problem) are one line on stderr and exit 1 — or 4 for a safety stop;
+    an unexpected exception is a bug: its traceback goes to stderr with a hint to report it, exit 70.
+    Usage errors keep click's exit 2.
+    """
 
     def invoke(self, ctx):
+        from workbench.pipelines.cli.output import ExitCode
+
         try:
             return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, KeyboardInterrupt):
+            raise
         except Exception as exc:
-            if not isinstance(exc, domain_errors()):
+            if callable(getattr(exc, "show", None)) and hasattr(exc, "exit_code"):
+                raise  # click's own usage errors (typer vendors click: match by interface)
+            if isinstance(exc, domain_errors()):
+                stderr.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+                safety = type(exc).__name__ == "SafetyAbort"
+                code = ExitCode.SAFETY_STOP if safety else getattr(exc, "exit_code", ExitCode.USER_ERROR)
+                raise typer.Exit(int(code)) from None
+            if os.environ.get("WORKBENCH_RAISE"):  # tests and debuggers want the exception itself
                 raise
-            stderr.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
-            raise typer.Exit(getattr(exc, "exit_code", 1)) from None
+            import traceback
+
+            traceback.print_exc(file=sys.stderr)
+            stderr.print(f"[bold red]internal error:[/] {escape(type(exc).__name__)}: {escape(str(exc))}\n"
+                         "This is a bug in workbench: please report it with the traceback above and the "
+                         "command you ran.", highlight=False, soft_wrap=True)
+            raise typer.Exit(int(ExitCode.INTERNAL)) from None
 
 
 app = typer.Typer(
     name="workbench",
     cls=_WorkbenchGroup,
     help="From PRBS experiments on the hybrid actuator to a validated robust QFT force controller.",
+    epilog="Exit codes: 0 ok; 1 user error (one line says what to do); 2 usage error; 3 a spec failed; "
+           "4 a safety stop or an incomplete experiment (the data is kept); 70 an internal error (a bug: "
+           "please report it).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

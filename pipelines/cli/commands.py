@@ -7,12 +7,12 @@ and exits non-zero with one line on stderr when something the user can fix went 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import typer
 
-from workbench.pipelines.cli.app import app, state, stderr, stdout
+from workbench.pipelines.cli.app import app, state, stderr
+from workbench.pipelines.cli.output import ExitCode, emit_json, emit_table
 from workbench.pipelines.cli.progress import progress_bar
 
 rig_app = typer.Typer(help="Serve or inspect rigs.", no_args_is_help=True, rich_markup_mode="markdown")
@@ -21,7 +21,7 @@ app.add_typer(rig_app, name="rig")
 
 def _print_results(results, as_json: bool) -> None:
     if as_json:
-        stdout.print_json(json.dumps([dataclasses.asdict(r) for r in results]))
+        emit_json([dataclasses.asdict(r) for r in results])
         return
     for r in results:
         tag = "cached" if r.cached else r.status
@@ -35,7 +35,7 @@ def _exit_for(results) -> None:
     if bad:
         for r in bad:
             stderr.print(f"[bold red]error:[/] {r.stage} {r.id} {r.status}: {r.reason}", highlight=False, soft_wrap=True)
-        raise typer.Exit(2)
+        raise typer.Exit(int(ExitCode.SAFETY_STOP))
 
 
 @app.command()
@@ -184,23 +184,31 @@ def design_check(
     report = check_command(state(ctx).store(), family=family, controller=controller, spec=spec,
                            n_omega=n_omega)
     if as_json:
-        typer.echo(report.to_json())
+        emit_json(report.to_dict())
     else:
         _render_check(report)
     if not report.passed:
-        raise typer.Exit(3)
+        raise typer.Exit(int(ExitCode.SPEC_FAILED))
 
 
 def _render_check(report) -> None:
-    from rich.table import Table
-
-    table = Table(title="check: worst case of each spec over the family")
-    for col in ("spec", "passed", "worst", "limit", "at omega [rad/s]", "plant"):
-        table.add_column(col)
-    for row in report.rows():
-        table.add_row(*(str(row.get(k, "")) for k in ("spec", "passed", "worst", "limit", "omega_rad_s", "plant")))
-    stdout.print(table)
-    stdout.print(f"passed: {report.passed}")
+    """The check as a table: one row per spec, its worst case over the family and where."""
+    rows = []
+    for row in report.rows:
+        result = "pass" if row.passed else ("FAIL" if row.checked else "not checked")
+        if row.omega_rad_s is not None:
+            where = f"{row.omega_rad_s:.3g} rad/s"
+        elif row.t_s is not None:
+            where = f"t = {row.t_s:.3g} s"
+        else:
+            where = "-"
+        plant = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.params.items())
+        rows.append((row.spec, result, _number(row.value, ".4g"), _number(row.limit, ".4g"),
+                     _number(row.margin, "+.4g"), row.unit, where, plant or "-"))
+    emit_table(("spec", "result", "worst", "limit", "margin", "unit", "where", "plant"), rows,
+               title=f"check over {report.n_plants} plants x {report.n_omega} frequencies: the worst case of "
+                     "each spec", right=("worst", "limit", "margin"))
+    typer.echo("passed" if report.passed else "FAILED: " + ", ".join(r.spec for r in report.failed()))
 
 
 @app.command()
@@ -242,8 +250,6 @@ def run(
     """
     import time
 
-    from rich.table import Table
-
     from workbench.pipelines.config.campaign import load_campaign
     from workbench.pipelines.stages.run import run_campaign
 
@@ -253,27 +259,22 @@ def run(
                            progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     wall = time.perf_counter() - t0
     if as_json:
-        stdout.print_json(json.dumps({
+        emit_json({
             "campaign": summary.campaign, "wall_time_s": wall, "computed": summary.n_computed,
             "results": [dataclasses.asdict(r) for r in summary.results], "timings_s": summary.timings_s,
-            "summary": summary.summary_rows, "report": str(summary.report_path)}))
+            "summary": summary.summary_rows, "report": str(summary.report_path)})
         return
-    stages = Table(title=f"campaign {summary.campaign}: {summary.n_computed} computed, "
-                         f"{len(summary.results) - summary.n_computed} cached, {wall:.1f} s")
-    for col in ("stage", "version", "status", "label"):
-        stages.add_column(col)
-    for r in summary.results:
-        stages.add_row(r.stage, r.id, "cached" if r.cached else r.status, r.label)
-    stdout.print(stages)
-    table = Table(title="validation: steps that passed (limited steps are flagged, not counted)")
-    for col in ("scenario", "controller", "steps", "passed", "limited", "worst overshoot %", "worst sse %"):
-        table.add_column(col)
-    for row in summary.summary_rows:
-        table.add_row(row["scenario"], row["controller"], str(row["steps"]), str(row["passed"]),
-                      str(row["limited"]), _number(row["worst_overshoot_pct"], ".1f"),
-                      _number(row["worst_sse_pct"], ".2f"))
-    stdout.print(table)
-    stdout.print(f"report: {summary.report_path}")
+    emit_table(("stage", "version", "status", "label"),
+               [(r.stage, r.id, "cached" if r.cached else r.status, r.label) for r in summary.results],
+               title=f"campaign {summary.campaign}: {summary.n_computed} computed, "
+                     f"{len(summary.results) - summary.n_computed} cached, {wall:.1f} s")
+    emit_table(("scenario", "controller", "steps", "passed", "limited", "worst overshoot %", "worst sse %"),
+               [(row["scenario"], row["controller"], row["steps"], row["passed"], row["limited"],
+                 _number(row["worst_overshoot_pct"], ".1f"), _number(row["worst_sse_pct"], ".2f"))
+                for row in summary.summary_rows],
+               title="validation: steps that passed (limited steps are flagged, not counted)",
+               right=("steps", "passed", "limited", "worst overshoot %", "worst sse %"))
+    typer.echo(f"report: {summary.report_path}")
 
 
 def _number(value, spec: str) -> str:
@@ -359,8 +360,6 @@ def energy(
     Prints the saving of each test under both accountings of the valve system (fixed pump, on
     demand) next to the paper's 60.71 / 55.72 / 43.01 %.
     """
-    from rich.table import Table
-
     from workbench.pipelines.stages.energy import energy as run_energy
 
     names = tuple(t.strip() for t in tests.split(",") if t.strip())
@@ -369,18 +368,16 @@ def energy(
                         force=force)
     df = store.load(result.id).tables["energy"]
     if as_json:
-        stdout.print_json(df.to_json(orient="records"))
+        emit_json(df.to_dict(orient="records"))
         return
-    table = Table(title=f"energy {result.id} ({'cached' if result.cached else 'computed'}; noise "
-                        f"{'on' if noise else 'off'}, derivative filter {derivative_filter_s or 'off'})")
-    for col in ("test", "hybrid J", "valve fixed-pump J", "valve on-demand J", "saving vs fixed %",
-                "saving vs on-demand %", "paper %"):
-        table.add_column(col)
-    for _, r in df.iterrows():
-        table.add_row(r["test"], f"{r['hybrid_no_regen_j']:.0f}", f"{r['valve_fixed_pump_j']:.0f}",
-                      f"{r['valve_on_demand_j']:.0f}",
-                      f"{r['saving_hybrid_no_regen_vs_valve_fixed_pump_percent']:.1f}",
-                      f"{r['saving_hybrid_no_regen_vs_valve_on_demand_percent']:.1f}",
-                      f"{r['paper_saving_percent']:.2f}")
-    stdout.print(table)
-    typer.echo(result.id)
+    emit_table(("test", "hybrid J", "valve fixed-pump J", "valve on-demand J", "saving vs fixed %",
+                "saving vs on-demand %", "paper %"),
+               [(r["test"], f"{r['hybrid_no_regen_j']:.0f}", f"{r['valve_fixed_pump_j']:.0f}",
+                 f"{r['valve_on_demand_j']:.0f}", f"{r['saving_hybrid_no_regen_vs_valve_fixed_pump_percent']:.1f}",
+                 f"{r['saving_hybrid_no_regen_vs_valve_on_demand_percent']:.1f}", f"{r['paper_saving_percent']:.2f}")
+                for _, r in df.iterrows()],
+               title=f"energy {result.id} ({'cached' if result.cached else 'computed'}; noise "
+                     f"{'on' if noise else 'off'}, derivative filter {derivative_filter_s or 'off'})",
+               right=("hybrid J", "valve fixed-pump J", "valve on-demand J", "saving vs fixed %",
+                      "saving vs on-demand %", "paper %"))
+    typer.echo(f"{result.id}\t{result.stage}\t{'cached' if result.cached else result.status}")

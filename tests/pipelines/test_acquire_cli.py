@@ -88,7 +88,7 @@ class _DyingRig(SimulatedRig):
 def test_disconnect_mid_experiment_keeps_samples_as_incomplete(runner, tmp_path):
     with ServerThread(lambda setup: _DyingRig(RigParams(), seed=0)) as server:
         res = _acquire(runner, tmp_path, "-k", "50000", "--rig", server.url)
-    assert res.exit_code == 2, res.output
+    assert res.exit_code == 4, res.output
     store = Store(tmp_path)
     cat = store.catalog()
     (row,) = cat.itertuples()

@@ -47,7 +47,7 @@ def test_unstable_controller_stops_on_the_supervisor(tmp_path, scenarios):
     res = CliRunner(env={"COLUMNS": "250"}).invoke(
         app, ["--store", str(tmp_path / "store"), "-q", "validate", vid, "--scenarios", str(scenarios),
               "--baselines", ""])
-    assert res.exit_code == 2, res.output
+    assert res.exit_code == 4, res.output
     assert "aborted" in res.output and "limit" in res.output
     store = Store(tmp_path / "store")
     cat = store.catalog(stage="validate")
