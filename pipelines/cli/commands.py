@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -67,9 +68,11 @@ def acquire(
     from workbench.pipelines.stages.acquire import acquire as run_acquire
 
     plan = load_campaign(campaign).acquire
-    prbs_changes = {k: v for k, v in dict(n_bits=n_bits, amplitude=amplitude, bit_period_s=bit_period_s,
-                                          n_periods=n_periods, offset=offset).items() if v is not None}
-    changes = {k: v for k, v in dict(rig=rig, preload_n=preload_n, seed=seed).items() if v is not None}
+    prbs_changes: dict[str, Any] = {k: v for k, v in dict(
+        n_bits=n_bits, amplitude=amplitude, bit_period_s=bit_period_s, n_periods=n_periods, offset=offset,
+    ).items() if v is not None}
+    changes: dict[str, Any] = {k: v for k, v in dict(rig=rig, preload_n=preload_n, seed=seed).items()
+                               if v is not None}
     if stiffness_n_per_m:
         changes["stiffnesses_n_per_m"] = tuple(stiffness_n_per_m)
     if no_noise:

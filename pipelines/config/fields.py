@@ -14,11 +14,14 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from workbench.pipelines.errors import CampaignError
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 def field(default: Any = dataclasses.MISSING, *, range: tuple[float, float] | None = None,  # noqa: A002
@@ -53,7 +56,7 @@ def check_fields(obj: Any, where: str = "") -> None:
 
 def _coerce(tp: Any, value: Any, name: str) -> Any:
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise CampaignError(f"{name} must be a table, got {type(value).__name__}")
         return from_mapping(tp, value, where=name)
@@ -64,10 +67,10 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
         inner = args[0]
         return tuple(_coerce(inner, v, f"{name}[{i}]") for i, v in enumerate(value))
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _coerce(args[0], value, name)
+        return _coerce(members[0], value, name)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise CampaignError(f"{name} must be a number, got {value!r}")

@@ -66,7 +66,7 @@ def _paper_ladder(k: float) -> Scenario:
         name=f"ladder_{k / 1e3:g}kN",
         stiffness_n_per_m=k,
         preload_n=float(paper.force_paper_to_n(100.0)),
-        levels_n=tuple(float(v) for v in paper.force_paper_to_n(np.array(paper.PAPER_LADDER_PAPER_UNITS))),
+        levels_n=tuple(float(v) for v in np.atleast_1d(paper.force_paper_to_n(np.array(paper.PAPER_LADDER_PAPER_UNITS)))),
         step_duration_s=paper.PAPER_LADDER_STEP_S,
         kind="ladder",
     )

@@ -25,7 +25,11 @@ from workbench.pipelines.stages.acquire import load_rig_params, safety_limits
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, no_progress
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import pandas as pd
+
+    from workbench.rig.base import Controller, Recording
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +50,7 @@ def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float
     unknown = set(baselines) - set(BASELINES)
     if unknown:
         raise PipelineError(f"unknown baseline(s) {sorted(unknown)}; valid: {', '.join(BASELINES)}")
-    out = {}
+    out: dict[str, Callable[[], Controller]] = {}
     if design_version is not None:
         spec = design_version.json["controller"]
         out["qft"] = lambda: controller_from_dict(spec, duty_limits=duty_limits)
@@ -170,7 +174,7 @@ def _compute(store, design_id, scenarios, options: ValidateOptions, base_params,
     runs: dict[str, dict] = {}
     events: list[dict] = []
     aborted: list[str] = []
-    recorded: list[tuple[str, object]] = []
+    recorded: list[tuple[str, Recording]] = []
     n_total = len(scenarios) * len(factories)
     done = 0
     for sc in scenarios:
