@@ -17,7 +17,7 @@ state of the model is F = K u, so ``start(preload_n)`` puts both states at rest 
 with the *equilibrium duty* u0 = preload_n / K (exposed as :attr:`LinearRig.equilibrium_duty`).
 
 The load cell adds seeded Gaussian noise (``noise_n`` rms) and quantises to ``quantum_n``:
-``y[k] = q round((F[k] + n[k]) / q)``, like ``RIG_MODEL.md`` section 1.2. The duty is saturated to
+``y[k] = q round((F[k] + n[k]) / q)``, like the hybrid's load cell (``rig/MODEL.md``, "Load cell"). The duty is saturated to
 [-1, 1] (the recorded ``duty`` is the applied, saturated value). An optional pure transport delay
 of ``delay_samples`` periods sits in front of the plant.
 
@@ -49,6 +49,16 @@ logger = logging.getLogger(__name__)
 
 DUTY_MIN: float = -1.0
 DUTY_MAX: float = 1.0
+
+
+def _is_real(value: object) -> bool:
+    # numbers.Real admits numpy scalars too; a plain bool result keeps type checkers from narrowing
+    # the float-annotated parameters to an impossible intersection type
+    return isinstance(value, numbers.Real)
+
+
+def _is_integral(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def zoh_p2(k_n_per_duty: float, t1_s: float, t2_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -100,14 +110,14 @@ class LinearRig:
                  noise_n: float = 2.0, quantum_n: float = 0.5, seed: int = 0, delay_samples: int = 0,
                  stiffness_n_per_m: float | None = None) -> None:
         for name, value in (("k_n_per_duty", k_n_per_duty), ("t1_s", t1_s), ("t2_s", t2_s), ("ts_s", ts_s)):
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+            if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise RigParamError(name, value, "a finite number > 0")
         for name, value in (("noise_n", noise_n), ("quantum_n", quantum_n)):
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value >= 0):
+            if not (_is_real(value) and math.isfinite(value) and value >= 0):
                 raise RigParamError(name, value, "a finite number >= 0", "N")
-        if not isinstance(delay_samples, numbers.Integral) or isinstance(delay_samples, bool) or delay_samples < 0:
+        if not _is_integral(delay_samples) or delay_samples < 0:
             raise RigParamError("delay_samples", delay_samples, "an integer >= 0")
-        if not isinstance(seed, numbers.Integral) or isinstance(seed, bool):
+        if not _is_integral(seed):
             raise RigParamError("seed", seed, "an integer")
         if stiffness_n_per_m is not None and not (math.isfinite(stiffness_n_per_m) and stiffness_n_per_m > 0):
             raise RigParamError("stiffness_n_per_m", stiffness_n_per_m, "None or a finite number > 0", "N/m")

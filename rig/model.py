@@ -1,4 +1,4 @@
-"""The nonlinear model of the hybrid actuator (RIG_MODEL.md 1.2) as numba kernels.
+"""The nonlinear model of the hybrid actuator as numba kernels (``rig/MODEL.md``, "Hybrid actuator").
 
 States ``x = [i, w, p_A, p_B, x_p, v]`` (A, rad/s, Pa gauge, Pa gauge, m, m/s); the kernels carry a
 seventh entry, the supply energy ``∫ V_m i dt`` (J) accumulated since the start of the current
@@ -16,13 +16,21 @@ sample period. The input is the duty ``u`` (held constant over each period ``Ts`
 
 Valve openings use ``pos(x)``, a C1 smooth max(x, 0) that is exactly 0 for x <= 0, x^2/(2w) on
 (0, w) and x - w/2 beyond (w = ``valve_smoothing_pa``), so a closed valve passes no flow at all.
-The contact force is ``F_env = max(k (x_p - x_c) + c_env v, 0)`` while ``x_p > x_c`` (a contact
-cannot pull) and 0 otherwise.
 
-Integration: classical RK4 with a fixed step ``dt = Ts / n_sub``. :func:`integrate_period`
-advances one period (lockstep use by a controller), :func:`integrate_open_loop` a whole duty
-sequence in one call and :func:`integrate_batch` many parameter variants in parallel (``prange``).
-All three call the same per-period routine, so they give bit-identical trajectories.
+What the hybrid shares with the valve-controlled rig (:mod:`workbench.rig.valve`) comes from
+:mod:`workbench.rig.hydraulics`, the one source of both models: the orifice law, ``pos``, the
+effective bulk modulus, the friction law (seals, and the motor torque T_f above), the chamber
+volumes, the end stops, the contact force ``F_env = max(k (x_p - x_c) + c_env v, 0)`` while
+``x_p > x_c`` (a contact cannot pull) and 0 otherwise, the piston equation and the RK4 loop. The
+numerical guards (absolute-pressure floor of the air law, chamber-volume floor, contact clamp) are
+decided there and explained in ``rig/MODEL.md``, "Numerical guards".
+
+Integration: classical RK4 with a fixed step ``dt = Ts / n_sub`` (``rig/MODEL.md``,
+"Integration"). :func:`integrate_period` advances one period (lockstep use by a controller),
+:func:`integrate_open_loop` a whole duty sequence in one call and :func:`integrate_batch` many
+parameter variants in parallel (``prange``). All three call the same per-period routine
+:func:`_period` (itself :func:`workbench.rig.hydraulics.rk4_steps` on :func:`rhs`), so they give
+bit-identical trajectories.
 """
 
 from __future__ import annotations
@@ -32,6 +40,18 @@ import math
 import numba as nb
 import numpy as np
 
+from workbench.rig.hydraulics import (
+    KERNEL_FIELDS,
+    KERNEL_INDEX,
+    chamber_compliance_pa,
+    chamber_volumes,
+    orifice,
+    piston_acceleration,
+    rig_contact_force,
+    rk4_steps,
+    smooth_pos,
+    stribeck_friction,
+)
 from workbench.rig.params import RigParams
 
 __all__ = [
@@ -39,9 +59,7 @@ __all__ = [
     "integrate_open_loop", "integrate_batch",
 ]
 
-#: Order of the parameter vector the kernels read (all fields of RigParams).
-KERNEL_FIELDS: tuple[str, ...] = RigParams.field_names()
-_IDX = {name: i for i, name in enumerate(KERNEL_FIELDS)}
+_IDX = KERNEL_INDEX
 
 STATE_NAMES: tuple[str, ...] = ("current_a", "speed_rad_s", "pressure_a_pa", "pressure_b_pa", "position_m",
                                 "velocity_m_s")
@@ -76,26 +94,8 @@ _PRV = _IDX["relief_pressure_pa"]
 _KRV = _IDX["relief_coeff_m3_per_s_pa"]
 _PTR = _IDX["orifice_transition_pa"]
 _WPOS = _IDX["valve_smoothing_pa"]
-_BETA = _IDX["bulk_modulus_pa"]
-_ALPHA = _IDX["air_fraction"]
-_NPOLY = _IDX["polytropic_index"]
-_PATM = _IDX["atmospheric_pressure_pa"]
-_VA0 = _IDX["dead_volume_a_m3"]
-_VB0 = _IDX["dead_volume_b_m3"]
 _A1 = _IDX["piston_area_m2"]
 _A2 = _IDX["annulus_area_m2"]
-_LS = _IDX["stroke_m"]
-_M = _IDX["moving_mass_kg"]
-_FC = _IDX["seal_coulomb_n"]
-_FS = _IDX["seal_breakaway_n"]
-_VS_ST = _IDX["seal_stribeck_speed_m_s"]
-_VE = _IDX["seal_reg_speed_m_s"]
-_SIG = _IDX["seal_viscous_n_s_per_m"]
-_KST = _IDX["end_stop_stiffness_n_per_m"]
-_CST = _IDX["end_stop_damping_n_s_per_m"]
-_K = _IDX["stiffness_n_per_m"]
-_CENV = _IDX["env_damping_n_s_per_m"]
-_XC = _IDX["contact_position_m"]
 
 
 def pack_params(params: RigParams) -> np.ndarray:
@@ -103,42 +103,10 @@ def pack_params(params: RigParams) -> np.ndarray:
     return np.array([getattr(params, name) for name in KERNEL_FIELDS], dtype=np.float64)
 
 
-@nb.njit(cache=True, inline="always")
-def _pos(x, w):
-    # C1 smooth max(x, 0): exactly 0 for x <= 0
-    if x <= 0.0:
-        return 0.0
-    if x < w:
-        return 0.5 * x * x / w
-    return x - 0.5 * w
-
-
-@nb.njit(cache=True, inline="always")
-def _orifice(dp, ptr):
-    # turbulent orifice with a laminar core: dp / (dp^2 + ptr^2)^(1/4)
-    return dp / math.sqrt(math.sqrt(dp * dp + ptr * ptr))
-
-
-@nb.njit(cache=True, inline="always")
-def _beta_eff(p, P):
-    patm = P[_PATM]
-    pa = p + patm
-    if pa < 1e-3 * patm:  # keep the air law defined if a chamber is driven far into vacuum
-        pa = 1e-3 * patm
-    alpha = P[_ALPHA]
-    beta = P[_BETA]
-    r = (patm / pa) ** (1.0 / P[_NPOLY])
-    return beta * ((1.0 - alpha) + alpha * r) / ((1.0 - alpha) + alpha * r * beta / (P[_NPOLY] * pa))
-
-
 @nb.njit(cache=True)
 def env_force(xp, v, P):
     """Contact (load-cell) force in N: ``max(k (x_p - x_c) + c_env v, 0)`` in contact, else 0."""
-    d = xp - P[_XC]
-    if d <= 0.0:
-        return 0.0
-    f = P[_K] * d + P[_CENV] * v
-    return f if f > 0.0 else 0.0
+    return rig_contact_force(xp, v, P)
 
 
 @nb.njit(cache=True)
@@ -156,11 +124,10 @@ def rhs(x, u, P, dx):
     elif us < -1.0:
         us = -1.0
     vm = P[_VS] * us
-    # motor
+    # motor: Coulomb + Stribeck + viscous (the law of the seals) plus the pump's pressure-proportional loss
     dpl = pA - pB
     tw = math.tanh(w / P[_WE])
-    wr = w / P[_WS]
-    tf = ((P[_TC] + (P[_TS] - P[_TC]) * math.exp(-wr * wr)) * tw + P[_BM] * w
+    tf = (stribeck_friction(w, P[_TC], P[_TS], P[_WS], P[_WE], P[_BM])
           + P[_CHM] * P[_DP] * abs(dpl) * tw)
     di = (vm - P[_R] * i - P[_KE] * w) / P[_L]
     dw = (P[_KT] * i - P[_DP] * dpl - tf) / P[_J]
@@ -168,47 +135,32 @@ def rhs(x, u, P, dx):
     pT = P[_PT]
     ptr = P[_PTR]
     wp = P[_WPOS]
-    qcv_a = P[_KCV] * _pos(pT - P[_PCV] - pA, wp) / math.sqrt(math.sqrt((pT - pA) ** 2 + ptr * ptr))
-    qcv_b = P[_KCV] * _pos(pT - P[_PCV] - pB, wp) / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
-    s_b = _pos(pA - pB - P[_PPO], wp) / P[_DPPO]
+    qcv_a = P[_KCV] * smooth_pos(pT - P[_PCV] - pA, wp) / math.sqrt(math.sqrt((pT - pA) ** 2 + ptr * ptr))
+    qcv_b = P[_KCV] * smooth_pos(pT - P[_PCV] - pB, wp) / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
+    s_b = smooth_pos(pA - pB - P[_PPO], wp) / P[_DPPO]
     if s_b > 1.0:
         s_b = 1.0
-    s_a = _pos(pB - pA - P[_PPO], wp) / P[_DPPO]
+    s_a = smooth_pos(pB - pA - P[_PPO], wp) / P[_DPPO]
     if s_a > 1.0:
         s_a = 1.0
-    qpo_a = P[_KPO] * s_a * _orifice(pA - pT, ptr)
-    qpo_b = P[_KPO] * s_b * _orifice(pB - pT, ptr)
-    qrv_a = P[_KRV] * _pos(pA - P[_PRV], wp)
-    qrv_b = P[_KRV] * _pos(pB - P[_PRV], wp)
+    qpo_a = P[_KPO] * s_a * orifice(pA - pT, ptr)
+    qpo_b = P[_KPO] * s_b * orifice(pB - pT, ptr)
+    qrv_a = P[_KRV] * smooth_pos(pA - P[_PRV], wp)
+    qrv_b = P[_KRV] * smooth_pos(pB - P[_PRV], wp)
     # chambers
-    A1 = P[_A1]
-    A2 = P[_A2]
-    va = P[_VA0] + A1 * xp
-    vb = P[_VB0] + A2 * (P[_LS] - xp)
-    vmin = 1e-3 * min(P[_VA0], P[_VB0])
-    if va < vmin:
-        va = vmin
-    if vb < vmin:
-        vb = vmin
+    va, vb = chamber_volumes(xp, P)
     qpump = P[_DP] * w
     qleak = (P[_CI] + P[_CC]) * dpl
-    dpa = (_beta_eff(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a - A1 * v)
-    dpb = (_beta_eff(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b + A2 * v)
-    # piston
-    vr = v / P[_VS_ST]
-    ffr = (P[_FC] + (P[_FS] - P[_FC]) * math.exp(-vr * vr)) * math.tanh(v / P[_VE]) + P[_SIG] * v
-    fstop = 0.0
-    if xp > P[_LS]:
-        fstop = -P[_KST] * (xp - P[_LS]) - P[_CST] * v
-    elif xp < 0.0:
-        fstop = -P[_KST] * xp - P[_CST] * v
-    dv = (pA * A1 - pB * A2 - env_force(xp, v, P) - ffr + fstop) / P[_M]
+    dpa = (chamber_compliance_pa(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
+                                                 - P[_A1] * v)
+    dpb = (chamber_compliance_pa(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
+                                                 + P[_A2] * v)
     dx[0] = di
     dx[1] = dw
     dx[2] = dpa
     dx[3] = dpb
     dx[4] = v
-    dx[5] = dv
+    dx[5] = piston_acceleration(pA, pB, xp, v, P)
     dx[6] = vm * i
 
 
@@ -216,20 +168,7 @@ def rhs(x, u, P, dx):
 def _period(x, u, P, n_sub, dt, k1, k2, k3, k4, xt):
     # one sample period of RK4 with the duty held; x[6] restarts at 0 (energy of this period)
     x[6] = 0.0
-    n = x.shape[0]
-    for _ in range(n_sub):
-        rhs(x, u, P, k1)
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * dt * k1[j]
-        rhs(xt, u, P, k2)
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * dt * k2[j]
-        rhs(xt, u, P, k3)
-        for j in range(n):
-            xt[j] = x[j] + dt * k3[j]
-        rhs(xt, u, P, k4)
-        for j in range(n):
-            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    rk4_steps(rhs, x, u, P, n_sub, dt, k1, k2, k3, k4, xt)
 
 
 @nb.njit(cache=True)

@@ -1,9 +1,14 @@
 """A valve-controlled hydraulic force rig: the conventional system of the seed paper's section 3.
 
 The same cylinder, moving mass, seal friction, environment spring, end stops, oil and load cell as
-the hybrid actuator (their values are taken from :class:`workbench.rig.RigParams`, so the two
-systems cannot drift apart), driven by a critically lapped 4/3 proportional valve from a constant
-supply instead of a speed-controlled pump. See ``shared/RIG_MODEL.md`` section 4.
+the hybrid actuator, driven by a critically lapped 4/3 proportional valve from a constant supply
+instead of a speed-controlled pump (``rig/MODEL.md``, "Valve-controlled rig"). The two systems
+cannot drift apart because they share both the values and the code: the parameter vector of the
+kernel is the hybrid's :class:`workbench.rig.RigParams` vector followed by the valve's entries, and
+the orifice law, the bulk modulus, the chamber volumes, the seal friction, the end stops, the
+contact force, the piston equation and the RK4 loop are the functions of
+:mod:`workbench.rig.hydraulics` that the hybrid's :mod:`workbench.rig.model` calls too (including
+its numerical guards, ``rig/MODEL.md``, "Numerical guards").
 
 States ``y = [x_v, p_A, p_B, x_p, v, V_sup, V_rel, V_def]`` (spool opening as a fraction, gauge
 pressures in Pa, piston position in m and speed in m/s, cumulative supply, relief and supply-deficit
@@ -16,7 +21,7 @@ volumes in m³)::
         o(Δp) = Δp / (Δp² + p_tr²)^{1/4}            (orifice with a laminar core)
     (V_A/β_e(p_A)) dp_A/dt = Q_A − C_c (p_A − p_B) − A1 v,   V_A = V_A0 + A1 x_p
     (V_B/β_e(p_B)) dp_B/dt = Q_B + C_c (p_A − p_B) + A2 v,   V_B = V_B0 + A2 (L_s − x_p)
-    m dv/dt = p_A A1 − p_B A2 − F_env − F_fr + F_stop          (as the hybrid)
+    m dv/dt = p_A A1 − p_B A2 − F_env − F_fr + F_stop          (the hybrid's, same function)
     Q_sup = a_PA o(p_s − p_A) + a_PB o(p_s − p_B)      dV_sup/dt = Q_sup
     Q_rel = max(Q_p − Q_sup, 0)                         dV_rel/dt = Q_rel
     Q_def = max(Q_sup − Q_p, 0)                         dV_def/dt = Q_def
@@ -50,6 +55,16 @@ import numpy as np
 from scipy.optimize import brentq
 
 from workbench.rig.base import RigError, RigParamError, Sample
+from workbench.rig.hydraulics import (
+    KERNEL_FIELDS,
+    KERNEL_INDEX,
+    chamber_compliance_pa,
+    chamber_volumes,
+    orifice,
+    piston_acceleration,
+    rig_contact_force,
+    rk4_steps,
+)
 from workbench.rig.params import RigParams
 from workbench.rig.sim import measure_force
 
@@ -77,7 +92,7 @@ _VALVE_RANGES: dict[str, tuple[float, float, str]] = {
 class ValveParams:
     """Parameters of the valve-controlled system that the hybrid does not have (SI units).
 
-    Defaults are ``shared/RIG_MODEL.md`` section 4: a critically lapped 4/3 proportional valve with
+    Defaults are those of ``rig/MODEL.md``, "Valve-controlled rig": a critically lapped 4/3 proportional valve with
     ``K_v = 1.2 L/min / sqrt(3.5 MPa)`` (2.4 L/min at full opening against 14 MPa), 0.12 L/min null
     leakage at 15 MPa, a 10 ms spool; a fixed pump of 2.5 L/min (η = 0.85 pump plus motor) whose
     relief valve (150 bar, the paper's Table 2) holds the supply at 15 MPa.
@@ -217,31 +232,17 @@ _RIG_PARAM_NAMES: dict[str, str] = {
 
 # --- the numba kernel --------------------------------------------------------------------------
 
-# indices into the flat parameter vector
-(_A1, _A2, _LS, _M, _FC, _FS, _VS, _VEPS, _SIGMA, _K, _CENV, _XC, _KST, _CST, _BETA, _ALPHA, _NPOLY,
- _PATM, _VA0, _VB0, _CC, _PS, _PT, _KV, _XLK, _TAUV, _PTR, _QP) = range(28)
-_N_PRM = 28
+# The parameter vector is the hybrid's (RigParams, order KERNEL_FIELDS) followed by the valve's own
+# entries, so the shared cylinder, spring, friction and oil blocks of workbench.rig.hydraulics read
+# the same positions in both models.
+_N_RIG = len(KERNEL_FIELDS)
+_PS, _PT, _KV, _XLK, _TAUV, _QP = range(_N_RIG, _N_RIG + 6)
+_N_PRM = _N_RIG + 6
+_PTR = KERNEL_INDEX["orifice_transition_pa"]
+_CC = KERNEL_INDEX["piston_leakage_m3_per_s_pa"]
+_A1 = KERNEL_INDEX["piston_area_m2"]
+_A2 = KERNEL_INDEX["annulus_area_m2"]
 _N_STATE = 8
-
-
-@numba.njit(cache=True, inline="always")
-def _orifice(dp, ptr):
-    return dp / (dp * dp + ptr * ptr) ** 0.25
-
-
-@numba.njit(cache=True, inline="always")
-def _beta_e(p, prm):
-    pa = max(p + prm[_PATM], 1e3)
-    ratio = (prm[_PATM] / pa) ** (1.0 / prm[_NPOLY])
-    a = prm[_ALPHA]
-    return prm[_BETA] * ((1.0 - a) + a * ratio) / ((1.0 - a) + a * ratio * prm[_BETA] / (prm[_NPOLY] * pa))
-
-
-@numba.njit(cache=True, inline="always")
-def _env_force(x, v, prm):
-    if x > prm[_XC]:
-        return prm[_K] * (x - prm[_XC]) + prm[_CENV] * v
-    return 0.0
 
 
 @numba.njit(cache=True)
@@ -252,24 +253,16 @@ def _rhs(y, u, prm, dy):
     kv, xlk, ps, pt, ptr = prm[_KV], prm[_XLK], prm[_PS], prm[_PT], prm[_PTR]
     a_pa = kv * (max(xv, 0.0) + xlk)
     a_at = kv * (max(-xv, 0.0) + xlk)
-    q_pa = a_pa * _orifice(ps - pa, ptr)
-    q_pb = a_at * _orifice(ps - pb, ptr)  # a_PB = a_AT
-    q_a = q_pa - a_at * _orifice(pa - pt, ptr)
-    q_b = q_pb - a_pa * _orifice(pb - pt, ptr)  # a_BT = a_PA
+    q_pa = a_pa * orifice(ps - pa, ptr)
+    q_pb = a_at * orifice(ps - pb, ptr)  # a_PB = a_AT
+    q_a = q_pa - a_at * orifice(pa - pt, ptr)
+    q_b = q_pb - a_pa * orifice(pb - pt, ptr)  # a_BT = a_PA
     q_c = prm[_CC] * (pa - pb)
-    va = prm[_VA0] + prm[_A1] * x
-    vb = prm[_VB0] + prm[_A2] * (prm[_LS] - x)
-    dy[1] = _beta_e(pa, prm) / va * (q_a - q_c - prm[_A1] * v)
-    dy[2] = _beta_e(pb, prm) / vb * (q_b + q_c + prm[_A2] * v)
+    va, vb = chamber_volumes(x, prm)
+    dy[1] = chamber_compliance_pa(pa, prm) / va * (q_a - q_c - prm[_A1] * v)
+    dy[2] = chamber_compliance_pa(pb, prm) / vb * (q_b + q_c + prm[_A2] * v)
     dy[3] = v
-    f_fr = (prm[_FC] + (prm[_FS] - prm[_FC]) * math.exp(-(v / prm[_VS]) ** 2)) * math.tanh(v / prm[_VEPS]) \
-        + prm[_SIGMA] * v
-    f_stop = 0.0
-    if x > prm[_LS]:
-        f_stop = -prm[_KST] * (x - prm[_LS]) - prm[_CST] * v
-    elif x < 0.0:
-        f_stop = -prm[_KST] * x - prm[_CST] * v
-    dy[4] = (pa * prm[_A1] - pb * prm[_A2] - _env_force(x, v, prm) - f_fr + f_stop) / prm[_M]
+    dy[4] = piston_acceleration(pa, pb, x, v, prm)
     q_sup = q_pa + q_pb
     dy[5] = q_sup
     dy[6] = max(prm[_QP] - q_sup, 0.0)
@@ -278,44 +271,18 @@ def _rhs(y, u, prm, dy):
 
 @numba.njit(cache=True)
 def _advance(y, u, n_sub, dt, prm):
-    """``n_sub`` classical RK4 steps of ``dt`` with the command ``u`` held; ``y`` updated in place."""
+    """``n_sub`` RK4 steps of ``dt`` (:func:`workbench.rig.hydraulics.rk4_steps`) with ``u`` held."""
     n = y.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    tmp = np.empty(n)
-    for _ in range(n_sub):
-        _rhs(y, u, prm, k1)
-        for i in range(n):
-            tmp[i] = y[i] + 0.5 * dt * k1[i]
-        _rhs(tmp, u, prm, k2)
-        for i in range(n):
-            tmp[i] = y[i] + 0.5 * dt * k2[i]
-        _rhs(tmp, u, prm, k3)
-        for i in range(n):
-            tmp[i] = y[i] + dt * k3[i]
-        _rhs(tmp, u, prm, k4)
-        for i in range(n):
-            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    rk4_steps(_rhs, y, u, prm, n_sub, dt, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n))
 
 
-def _param_vector(load: CylinderLoad, valve: ValveParams) -> np.ndarray:
+def _param_vector(params: RigParams, valve: ValveParams) -> np.ndarray:
+    """The kernel's parameter vector: ``pack_params(params)`` then p_s, p_T, K_v, x_lk, tau_v, Q_p."""
     prm = np.empty(_N_PRM)
-    prm[_A1], prm[_A2], prm[_LS], prm[_M] = load.area_a_m2, load.area_b_m2, load.stroke_m, load.mass_kg
-    prm[_FC], prm[_FS] = load.coulomb_friction_n, load.static_friction_n
-    prm[_VS], prm[_VEPS] = load.stribeck_speed_m_s, load.friction_smoothing_m_s
-    prm[_SIGMA], prm[_K], prm[_CENV] = (load.viscous_friction_n_s_per_m, load.stiffness_n_per_m,
-                                        load.env_damping_n_s_per_m)
-    prm[_XC], prm[_KST], prm[_CST] = load.contact_m, load.stop_stiffness_n_per_m, load.stop_damping_n_s_per_m
-    prm[_BETA], prm[_ALPHA], prm[_NPOLY] = load.bulk_modulus_pa, load.air_fraction, load.polytropic_index
-    prm[_PATM], prm[_VA0], prm[_VB0] = (load.atmospheric_pressure_pa, load.dead_volume_a_m3,
-                                        load.dead_volume_b_m3)
-    prm[_CC] = load.piston_leakage_m3_s_pa
+    prm[:_N_RIG] = [getattr(params, name) for name in KERNEL_FIELDS]
     prm[_PS], prm[_PT] = valve.supply_pressure_pa, valve.tank_pressure_pa
     prm[_KV], prm[_XLK] = valve.valve_coefficient_m3_s_sqrt_pa, valve.null_leak_opening
-    prm[_TAUV], prm[_PTR], prm[_QP] = (valve.spool_time_constant_s, load.orifice_transition_pa,
-                                       valve.pump_flow_m3_s)
+    prm[_TAUV], prm[_QP] = valve.spool_time_constant_s, valve.pump_flow_m3_s
     return prm
 
 
@@ -343,8 +310,8 @@ def valve_equilibrium(load: CylinderLoad, valve: ValveParams, force_n: float) ->
         def net(pa_pb: np.ndarray) -> np.ndarray:
             pa, pb = pa_pb
             q_c = cc * (pa - pb)
-            return np.array([a_in_a * _orifice(ps - pa, ptr) - a_out_a * _orifice(pa - pt, ptr) - q_c,
-                             a_out_a * _orifice(ps - pb, ptr) - a_in_a * _orifice(pb - pt, ptr) + q_c])
+            return np.array([a_in_a * orifice(ps - pa, ptr) - a_out_a * orifice(pa - pt, ptr) - q_c,
+                             a_out_a * orifice(ps - pb, ptr) - a_in_a * orifice(pb - pt, ptr) + q_c])
 
         if cc == 0.0:
             pa = brentq(lambda p: net(np.array([p, 0.0]))[0], pt, ps, xtol=1e-6)
@@ -402,12 +369,13 @@ class ValveRig:
         self._noise = bool(noise)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._prm = _param_vector(self._load, self._valve)
+        self._prm = _param_vector(params, self._valve)
         self._n_sub = self._load.n_substeps
         self._dt = self._load.ts_s / self._n_sub
         self._y: np.ndarray | None = None
         self._k = 0
-        self._u0 = 0.0
+        self._u0: float | None = None
+        self._closed = False
         self._extra: dict[str, list[float]] = {}
         digest = hashlib.sha256(repr((asdict(self._load), asdict(self._valve), seed, noise)).encode())
         self._rig_id = "valve-sim-" + digest.hexdigest()[:12]
@@ -435,37 +403,53 @@ class ValveRig:
 
     @property
     def equilibrium_duty(self) -> float:
-        """The spool command that holds the preload of the last :meth:`start` (bumpless start)."""
+        """The spool command that holds the preload of the last :meth:`start` (bumpless start).
+
+        Raises :class:`~workbench.rig.RigError` (reason ``not_started``) before :meth:`start`.
+        """
+        if self._u0 is None:
+            raise RigError("equilibrium_duty is known after start()", reason="not_started")
         return self._u0
 
     def start(self, preload_n: float) -> Sample:
         """At rest with ``preload_n`` on the spring, spool at its holding opening; sample k = 0."""
-        self._y = valve_equilibrium(self._load, self._valve, float(preload_n))
-        self._u0 = float(self._y[0])
+        if self._closed:
+            raise RigError("the valve rig is closed", reason="closed")
+        y = valve_equilibrium(self._load, self._valve, float(preload_n))
+        self._y = y
+        self._u0 = u0 = float(y[0])
         self._k = 0
         self._extra = {"spool_position": [], "supply_flow_m3_s": [], "relief_flow_m3_s": [],
                        "supply_volume_m3": [], "relief_volume_m3": [], "supply_deficit_m3": []}
-        q_sup = self._instant_supply_flow()
-        self._record_extra(q_sup, max(self._valve.pump_flow_m3_s - q_sup, 0.0))
-        return self._sample(self._u0)
+        dy = np.empty(_N_STATE)
+        _rhs(y, u0, self._prm, dy)
+        q_sup = float(dy[5])
+        self._record_extra(y, q_sup, max(self._valve.pump_flow_m3_s - q_sup, 0.0))
+        return self._sample(y, u0)
 
     def step(self, duty: float) -> Sample:
-        if self._y is None:
+        """Hold ``duty`` (clipped to the duty limits, saturated to ±1) over one period; the sample at its end."""
+        if self._closed:
+            raise RigError("the valve rig is closed", reason="closed")
+        y = self._y
+        if y is None:
             raise RigError("ValveRig.step called before start", reason="not_started")
         u = float(duty)
         if not math.isfinite(u):
             raise RigError(f"duty must be finite, got {duty!r}", reason="bad_command")
         u = min(max(u, self._params.duty_min), self._params.duty_max)
-        v_sup0, v_rel0 = self._y[5], self._y[6]
-        _advance(self._y, u, self._n_sub, self._dt, self._prm)
-        if not np.all(np.isfinite(self._y)):
+        v_sup0, v_rel0 = y[5], y[6]
+        _advance(y, u, self._n_sub, self._dt, self._prm)
+        if not np.all(np.isfinite(y)):
             raise RigError(f"valve rig simulation diverged at sample {self._k + 1}", reason="diverged")
         self._k += 1
         ts = self._load.ts_s
-        self._record_extra((self._y[5] - v_sup0) / ts, (self._y[6] - v_rel0) / ts)
-        return self._sample(u)
+        self._record_extra(y, (y[5] - v_sup0) / ts, (y[6] - v_rel0) / ts)
+        return self._sample(y, u)
 
     def close(self) -> None:
+        """Release the rig (idempotent); :meth:`start` and :meth:`step` then raise :class:`RigError`."""
+        self._closed = True
         self._y = None
 
     # --- extras ---------------------------------------------------------------------------------
@@ -476,23 +460,18 @@ class ValveRig:
         (cumulative from k = 0)."""
         return {name: np.array(vals) for name, vals in self._extra.items()}
 
-    def _instant_supply_flow(self) -> float:
-        dy = np.empty(_N_STATE)
-        _rhs(self._y, self._u0, self._prm, dy)
-        return float(dy[5])
-
-    def _record_extra(self, q_sup: float, q_rel: float) -> None:
+    def _record_extra(self, y: np.ndarray, q_sup: float, q_rel: float) -> None:
         e = self._extra
-        e["spool_position"].append(float(self._y[0]))
+        e["spool_position"].append(float(y[0]))
         e["supply_flow_m3_s"].append(float(q_sup))
         e["relief_flow_m3_s"].append(float(q_rel))
-        e["supply_volume_m3"].append(float(self._y[5]))
-        e["relief_volume_m3"].append(float(self._y[6]))
-        e["supply_deficit_m3"].append(float(self._y[7]))
+        e["supply_volume_m3"].append(float(y[5]))
+        e["relief_volume_m3"].append(float(y[6]))
+        e["supply_deficit_m3"].append(float(y[7]))
 
-    def _sample(self, duty: float) -> Sample:
-        y, load = self._y, self._load
-        force = measure_force(_env_force(y[3], y[4], self._prm), self._params,
+    def _sample(self, y: np.ndarray, duty: float) -> Sample:
+        load = self._load
+        force = measure_force(rig_contact_force(y[3], y[4], self._prm), self._params,
                               self._rng if self._noise else None)
         power = self._valve.fixed_pump_power_w
         return Sample(k=self._k, t_s=self._k * load.ts_s, duty=duty, force_n=float(force),

@@ -1,6 +1,6 @@
 """The contract every rig implementation must pass, run UNCHANGED on every rig.
 
-Rigs: in-process (LinearRig, SimulatedRig), over TCP (a ServerThread on 127.0.0.1, port 0,
+Rigs: in-process (LinearRig, SimulatedRig, ValveRig), over TCP (a ServerThread on 127.0.0.1, port 0,
 serving each of them in lockstep), and replay (of a recording made from each with the contract's
 duty sequence). A factory takes a seed and returns a fresh rig; rigs are closed by the fixture.
 """
@@ -17,15 +17,10 @@ from workbench.rig.base import Recording, Rig, RigError, Sample
 from workbench.rig.linear import LinearRig
 from workbench.rig.loop import run_open_loop
 from workbench.rig.net import NetworkRig, ServerThread
+from workbench.rig.params import RigParams
 from workbench.rig.replay import ReplayRig
-
-try:
-    from workbench.rig.params import RigParams
-    from workbench.rig.sim import SimulatedRig
-    SIM_SKIP_REASON = ""
-except ImportError as exc:  # pragma: no cover - depends on the physics helper's progress
-    SimulatedRig = None
-    SIM_SKIP_REASON = f"workbench.rig.sim does not import: {exc}"
+from workbench.rig.sim import SimulatedRig
+from workbench.rig.valve import ValveRig
 
 PRELOAD_N = 5000.0
 #: The contract's duty sequence: a square wave about the equilibrium duty (~0.44 at 5 kN).
@@ -43,6 +38,11 @@ def _sim(seed: int) -> Rig:
     return SimulatedRig(RigParams(), seed=seed)
 
 
+def _valve(seed: int) -> Rig:
+    """The valve-controlled system on the hybrid's default cylinder and 50 kN/m spring (u0 = 0.006 at 5 kN)."""
+    return ValveRig(RigParams(), seed=seed)
+
+
 def _factory_from_setup(base: Callable[[int], Rig]) -> Callable[[dict], Rig]:
     def factory(setup: dict) -> Rig:
         unknown = set(setup) - {"seed"}
@@ -52,7 +52,7 @@ def _factory_from_setup(base: Callable[[int], Rig]) -> Callable[[dict], Rig]:
     return factory
 
 
-BASES: dict[str, Callable[[int], Rig]] = {"linear": _linear, "sim": _sim}
+BASES: dict[str, Callable[[int], Rig]] = {"linear": _linear, "sim": _sim, "valve": _valve}
 KINDS = [f"{transport}-{base}" for transport in ("inproc", "tcp", "replay") for base in BASES]
 
 
@@ -80,8 +80,6 @@ def _recorded(base: str, seed: int) -> Recording:
 @pytest.fixture(params=KINDS)
 def make_rig(request, servers):
     transport, base = request.param.split("-")
-    if base == "sim" and SimulatedRig is None:
-        pytest.skip(SIM_SKIP_REASON)
     opened: list[Rig] = []
 
     def make(seed: int = 1) -> Rig:

@@ -31,11 +31,11 @@ def _params(**kw) -> RigParams:
     return dataclasses.replace(RigParams(), stiffness_n_per_m=10e3, **kw)
 
 
-def _deriv(load: CylinderLoad, valve: ValveParams, y: np.ndarray, u: float) -> np.ndarray:
+def _deriv(params: RigParams, valve: ValveParams, y: np.ndarray, u: float) -> np.ndarray:
     y = np.asarray(y, dtype=float)
     assert y.shape == (_N_STATE,)
     dy = np.empty(_N_STATE)
-    _rhs(y, u, _param_vector(load, valve), dy)
+    _rhs(y, u, _param_vector(params, valve), dy)
     return dy
 
 
@@ -83,11 +83,11 @@ def test_rig_rejects_non_rigparams():
 
 def test_null_leakage_matches_data_sheet():
     """Blocked ports, spool at null, both chambers at p_s/2: the supply draws the null leakage."""
-    load = CylinderLoad.from_rig_params(_params(piston_leakage_m3_per_s_pa=0.0))
+    params = _params(piston_leakage_m3_per_s_pa=0.0)
     valve = ValveParams()
     ps = valve.supply_pressure_pa
     y = np.array([0.0, ps / 2, ps / 2, 0.1, 0.0, 0.0, 0.0, 0.0])
-    dy = _deriv(load, valve, y, 0.0)
+    dy = _deriv(params, valve, y, 0.0)
     assert dy[5] == pytest.approx(0.12 * L_PER_MIN, rel=1e-6)
     assert dy[1] == pytest.approx(0.0, abs=1e-3)  # chamber A balanced
     assert dy[2] == pytest.approx(0.0, abs=1e-3)
@@ -96,10 +96,9 @@ def test_null_leakage_matches_data_sheet():
 
 def test_full_opening_flow_against_14_mpa():
     """x_v = 1, p_A = 1 MPa (14 MPa across P->A), p_B = p_s (no flow P->B): Q = K_v (1 + x_lk) sqrt(14 MPa)."""
-    load = CylinderLoad.from_rig_params(_params())
     valve = ValveParams()
     y = np.array([1.0, 1 * MPA, valve.supply_pressure_pa, 0.1, 0.0, 0.0, 0.0, 0.0])
-    dy = _deriv(load, valve, y, 1.0)
+    dy = _deriv(_params(), valve, y, 1.0)
     q_full = 1.2 * L_PER_MIN * math.sqrt(14.0 / 3.5)  # 2.4 L/min
     assert q_full / L_PER_MIN == pytest.approx(2.4)
     assert dy[5] == pytest.approx(q_full * (1.0 + valve.null_leak_opening), rel=1e-6)
@@ -132,12 +131,13 @@ def test_spool_command_saturates():
 @settings(derandomize=True, deadline=None, max_examples=15)
 @given(force=st.floats(100.0, 2700.0), stiffness=st.sampled_from([10e3, 30e3]))
 def test_equilibrium_carries_the_force(force, stiffness):
-    load = CylinderLoad.from_rig_params(dataclasses.replace(RigParams(), stiffness_n_per_m=stiffness))
+    params = dataclasses.replace(RigParams(), stiffness_n_per_m=stiffness)
+    load = CylinderLoad.from_rig_params(params)
     valve = ValveParams()
     y = valve_equilibrium(load, valve, force)
     assert y[1] * load.area_a_m2 - y[2] * load.area_b_m2 == pytest.approx(force, rel=1e-9, abs=1e-6)
     assert y[3] == pytest.approx(load.contact_m + force / stiffness)
-    dy = _deriv(load, valve, y, y[0])
+    dy = _deriv(params, valve, y, y[0])
     # at rest: no spool motion, no chamber flow, no acceleration
     assert abs(dy[0]) < 1e-9 and abs(dy[4]) < 1e-6
     assert abs(dy[1]) < 1.0 and abs(dy[2]) < 1.0  # Pa/s
@@ -262,7 +262,7 @@ def test_rk4_agrees_with_an_adaptive_reference():
     rig = ValveRig(p, valve, noise=False)
     rig.start(1000.0)
     load = rig.load
-    prm = _param_vector(load, valve)
+    prm = _param_vector(p, valve)
     y = valve_equilibrium(load, valve, 1000.0).astype(float)
     duties = [0.3] * 10 + [-0.2] * 10 + [0.05] * 10
     got = [rig.step(u) for u in duties]

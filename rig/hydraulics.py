@@ -1,0 +1,212 @@
+"""The physics both rig models share, as numba kernels: one source for the hybrid and the valve rig.
+
+The hybrid actuator (:mod:`workbench.rig.model`) and the valve-controlled rig
+(:mod:`workbench.rig.valve`) push the same cylinder into the same spring through the same oil. Every
+law they have in common lives here, once, and both right-hand sides call it; ``rig/MODEL.md``
+(sections "Shared physics" and "Numerical guards") states the equations and the reasons.
+
+Laws on scalars (SI units):
+
+* :func:`smooth_pos` — ``pos(x)``, the C1 smooth positive part that opens every valve;
+* :func:`orifice` — the orifice law with a laminar core, ``o(Δp) = Δp / (Δp² + p_tr²)^(1/4)``;
+* :func:`beta_eff` — the effective bulk modulus of oil with entrained air;
+* :func:`stribeck_friction` — the tanh-regularised Coulomb + Stribeck + viscous friction law
+  (the cylinder seals, and the motor/pump friction torque of the hybrid);
+* :func:`end_stop_force` — the penalty end stops at 0 and ``L_s``;
+* :func:`contact_force` — the environment spring and damper (= the load-cell force).
+
+Blocks on the rig parameter vector (order :data:`KERNEL_FIELDS`, i.e. ``RigParams.field_names()``;
+the valve rig's vector is this one followed by its own entries, so both read the cylinder, spring,
+friction and oil from the same positions): :func:`chamber_volumes`, :func:`chamber_compliance_pa`,
+:func:`rig_contact_force` and :func:`piston_acceleration`.
+
+Integration: :func:`rk4_steps` is the one classical fixed-step RK4 loop; it takes the right-hand
+side ``f(x, u, P, dx)`` (a jitted function) as its first argument, so numba compiles one
+specialisation per model and caches it on disk (``cache=True`` works for dispatcher arguments).
+
+Numerical guards, decided once for both models (``rig/MODEL.md``, "Numerical guards"):
+
+* **Contact force clamped at zero.** ``F_env = max(k (x_p − x_c) + c_env v, 0)`` while in contact:
+  a rod pressing on a spring cannot pull on it. When the piston retracts faster than the damped
+  spring can follow, the spring separates from the rod and the force is zero, not negative. (The
+  valve rig used to let the damper pull; with the energy tests' ≥ 500 N preload at 10 kN/m that
+  needs a retraction faster than 5 m/s, so its numbers do not move.)
+* **Absolute pressure floor of 1e-3 p_atm in the air law.** In exact arithmetic the air law keeps
+  the absolute pressure positive by itself: as ``p_a → 0`` the entrained air makes
+  ``β_e → n p_a → 0``, so a chamber being emptied approaches vacuum asymptotically. The floor only
+  keeps the fractional power defined when an RK4 stage overshoots below vacuum; it must be as low as
+  that allows, because below it ``β_e`` is frozen and the pressure can keep falling. At 1e-3 p_atm
+  (101 Pa) the frozen ``β_e`` is ~3.5e2 Pa; the valve rig's former floor of 1 kPa froze it at
+  ~1.2e4 Pa, 34 times stiffer, letting a cavitating chamber be pulled below vacuum that much faster.
+  The model has no cavitation; a trajectory that reaches the floor is outside its validity.
+* **Chamber volume floor** of 1e-3 of the smaller dead volume: only reached with the piston far
+  beyond an end stop (a diverging simulation); it keeps the pressure derivative finite.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+from workbench.rig.params import RigParams
+
+__all__ = [
+    "KERNEL_FIELDS", "KERNEL_INDEX", "beta_eff", "chamber_compliance_pa", "chamber_volumes", "contact_force",
+    "end_stop_force", "orifice", "piston_acceleration", "rig_contact_force", "rk4_steps", "smooth_pos",
+    "stribeck_friction",
+]
+
+#: Order of the rig parameter vector the kernels read (all fields of RigParams).
+KERNEL_FIELDS: tuple[str, ...] = RigParams.field_names()
+#: Field name -> position in the parameter vector.
+KERNEL_INDEX: dict[str, int] = {name: i for i, name in enumerate(KERNEL_FIELDS)}
+
+# Indices of the shared block (module globals are compile-time constants for numba).
+_BETA = KERNEL_INDEX["bulk_modulus_pa"]
+_ALPHA = KERNEL_INDEX["air_fraction"]
+_NPOLY = KERNEL_INDEX["polytropic_index"]
+_PATM = KERNEL_INDEX["atmospheric_pressure_pa"]
+_VA0 = KERNEL_INDEX["dead_volume_a_m3"]
+_VB0 = KERNEL_INDEX["dead_volume_b_m3"]
+_A1 = KERNEL_INDEX["piston_area_m2"]
+_A2 = KERNEL_INDEX["annulus_area_m2"]
+_LS = KERNEL_INDEX["stroke_m"]
+_M = KERNEL_INDEX["moving_mass_kg"]
+_FC = KERNEL_INDEX["seal_coulomb_n"]
+_FS = KERNEL_INDEX["seal_breakaway_n"]
+_VST = KERNEL_INDEX["seal_stribeck_speed_m_s"]
+_VE = KERNEL_INDEX["seal_reg_speed_m_s"]
+_SIG = KERNEL_INDEX["seal_viscous_n_s_per_m"]
+_KST = KERNEL_INDEX["end_stop_stiffness_n_per_m"]
+_CST = KERNEL_INDEX["end_stop_damping_n_s_per_m"]
+_K = KERNEL_INDEX["stiffness_n_per_m"]
+_CENV = KERNEL_INDEX["env_damping_n_s_per_m"]
+_XC = KERNEL_INDEX["contact_position_m"]
+
+#: Floor of the absolute pressure in the air law, as a fraction of p_atm (see the module docstring).
+ABS_PRESSURE_FLOOR_FRACTION = 1e-3
+#: Floor of a chamber volume, as a fraction of the smaller dead volume.
+VOLUME_FLOOR_FRACTION = 1e-3
+
+
+# --- laws on scalars ----------------------------------------------------------------------------
+
+@nb.njit(cache=True, inline="always")
+def smooth_pos(x, w):
+    """C1 smooth max(x, 0): exactly 0 for x <= 0, x²/(2w) on (0, w), x − w/2 beyond (w > 0)."""
+    if x <= 0.0:
+        return 0.0
+    if x < w:
+        return 0.5 * x * x / w
+    return x - 0.5 * w
+
+
+@nb.njit(cache=True, inline="always")
+def orifice(dp, ptr):
+    """Orifice law with a laminar core, ``dp / (dp² + ptr²)^(1/4)`` (√Pa; ×K gives the flow).
+
+    Turbulent ``sign(dp) sqrt(|dp|)`` for ``|dp| >> ptr``, linear ``dp / sqrt(ptr)`` near 0.
+    """
+    return dp / math.sqrt(math.sqrt(dp * dp + ptr * ptr))
+
+
+@nb.njit(cache=True, inline="always")
+def beta_eff(p, beta, alpha, npoly, patm):
+    """Effective bulk modulus (Pa) of oil with an entrained-air volume fraction ``alpha`` at ``p_atm``.
+
+    ``β_e = β [(1−α) + α r] / [(1−α) + α r β/(n p_a)]``, ``r = (p_atm/p_a)^(1/n)``,
+    ``p_a = max(p + p_atm, 1e-3 p_atm)`` (``p`` gauge, Pa; the floor is the numerical guard of the
+    module docstring).
+    """
+    pa = p + patm
+    if pa < ABS_PRESSURE_FLOOR_FRACTION * patm:
+        pa = ABS_PRESSURE_FLOOR_FRACTION * patm
+    r = (patm / pa) ** (1.0 / npoly)
+    return beta * ((1.0 - alpha) + alpha * r) / ((1.0 - alpha) + alpha * r * beta / (npoly * pa))
+
+
+@nb.njit(cache=True, inline="always")
+def stribeck_friction(v, f_coulomb, f_breakaway, v_stribeck, v_reg, viscous):
+    """``[F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v/v_ε) + σ v`` (force or torque, unit of the inputs)."""
+    vr = v / v_stribeck
+    return (f_coulomb + (f_breakaway - f_coulomb) * math.exp(-vr * vr)) * math.tanh(v / v_reg) + viscous * v
+
+
+@nb.njit(cache=True, inline="always")
+def end_stop_force(xp, v, stroke, k_stop, c_stop):
+    """Penalty end stops (N): ``−k_st (x_p − L_s) − c_st v`` beyond L_s, ``−k_st x_p − c_st v`` below 0."""
+    if xp > stroke:
+        return -k_stop * (xp - stroke) - c_stop * v
+    if xp < 0.0:
+        return -k_stop * xp - c_stop * v
+    return 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def contact_force(xp, v, x_contact, k, c_env):
+    """Environment (load-cell) force, N: ``max(k (x_p − x_c) + c_env v, 0)`` in contact, else 0."""
+    d = xp - x_contact
+    if d <= 0.0:
+        return 0.0
+    f = k * d + c_env * v
+    return f if f > 0.0 else 0.0
+
+
+# --- blocks on the rig parameter vector ---------------------------------------------------------
+
+@nb.njit(cache=True, inline="always")
+def chamber_volumes(xp, P):
+    """``(V_A, V_B)`` in m³: ``V_A0 + A1 x_p`` and ``V_B0 + A2 (L_s − x_p)``, each floored."""
+    va = P[_VA0] + P[_A1] * xp
+    vb = P[_VB0] + P[_A2] * (P[_LS] - xp)
+    vmin = VOLUME_FLOOR_FRACTION * min(P[_VA0], P[_VB0])
+    if va < vmin:
+        va = vmin
+    if vb < vmin:
+        vb = vmin
+    return va, vb
+
+
+@nb.njit(cache=True, inline="always")
+def chamber_compliance_pa(p, P):
+    """``β_e(p)`` of the rig's oil at gauge pressure ``p`` (Pa): :func:`beta_eff` with the rig's values."""
+    return beta_eff(p, P[_BETA], P[_ALPHA], P[_NPOLY], P[_PATM])
+
+
+@nb.njit(cache=True)
+def rig_contact_force(xp, v, P):
+    """:func:`contact_force` with the rig's spring ``k``, damping ``c_env`` and contact ``x_c``."""
+    return contact_force(xp, v, P[_XC], P[_K], P[_CENV])
+
+
+@nb.njit(cache=True, inline="always")
+def piston_acceleration(pa, pb, xp, v, P):
+    """``dv/dt = (p_A A1 − p_B A2 − F_env − F_fr + F_stop) / m`` (m/s²) with the seal friction law."""
+    ffr = stribeck_friction(v, P[_FC], P[_FS], P[_VST], P[_VE], P[_SIG])
+    fstop = end_stop_force(xp, v, P[_LS], P[_KST], P[_CST])
+    return (pa * P[_A1] - pb * P[_A2] - rig_contact_force(xp, v, P) - ffr + fstop) / P[_M]
+
+
+# --- the integrator -----------------------------------------------------------------------------
+
+@nb.njit(cache=True, inline="always")
+def rk4_steps(f, x, u, P, n_sub, dt, k1, k2, k3, k4, xt):
+    """``n_sub`` classical RK4 steps of ``dt`` on ``x`` (in place) with the input ``u`` held.
+
+    ``f(x, u, P, dx)`` writes dx/dt; ``k1..k4`` and ``xt`` are scratch arrays of ``x``'s length.
+    """
+    n = x.shape[0]
+    for _ in range(n_sub):
+        f(x, u, P, k1)
+        for j in range(n):
+            xt[j] = x[j] + 0.5 * dt * k1[j]
+        f(xt, u, P, k2)
+        for j in range(n):
+            xt[j] = x[j] + 0.5 * dt * k2[j]
+        f(xt, u, P, k3)
+        for j in range(n):
+            xt[j] = x[j] + dt * k3[j]
+        f(xt, u, P, k4)
+        for j in range(n):
+            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
