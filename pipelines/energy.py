@@ -1,27 +1,12 @@
 """Energy: the hybrid actuator against a valve-controlled system (the seed paper's section 3).
 
 Both systems push the same cylinder against the same 10 kN/m spring and 10 kg load under the
-paper's PID gains (Table 2), on three 40 s force references (``shared/RIG_MODEL.md`` section 4),
-and their energy is integrated under explicitly named accountings:
-
-=====================  =====================================================================
-``hybrid_no_regen``    E_h = ∫ max(V_m·i, 0) dt: the H-bridge supply, no regeneration
-``hybrid_regen_net``   ∫ V_m·i dt: the same with the braking energy returned to the supply
-``valve_fixed_pump``   E_v = p_s·Q_p·T / η_p: a fixed pump at constant pressure (the excess
-                       flow passes the relief valve), as the paper describes its system
-``valve_on_demand``    E_v,d = p_s·∫Q_supply dt / η_p: only the flow the valve draws
-                       (a pressure-compensated pump, or an ideal accumulator)
-=====================  =====================================================================
-
-The saving of Eq. (1) of the paper is ``100 (E_conv − E_new) / E_conv`` (:func:`saving_percent`);
-every saving carries the names of the two accountings it compares.
-
-The hybrid's ``supply_power_w`` of sample k ≥ 1 is the mean V_m·i over the period that ends at
-sample k (the simulation integrates it), so ``E = Σ_{k≥1} p_k·Ts`` is exact for the regen-net
-value; the no-regeneration value rectifies each period's mean, which equals ∫max(V_m·i, 0) dt
-whenever the current keeps its sign within a period (the drive's L/R = 0.75 ms is far below
-Ts = 10 ms, so only a reversal inside a period differs). The valve's supply volume is integrated
-inside its simulation (exact to the RK4 step), not from samples.
+paper's PID gains (Table 2), on three 40 s force references (``rig/ENERGY.md``; the valve model is
+``rig/MODEL.md``, "Valve-controlled rig"), and their energy is integrated under the named
+accountings of :mod:`workbench.rig.energy` (``hybrid_no_regen``, ``hybrid_regen_net``,
+``valve_fixed_pump``, ``valve_on_demand``), where the integrals and their exactness are
+documented. This module runs the tests and tabulates; every saving carries the names of the two
+accountings it compares.
 """
 
 from __future__ import annotations
@@ -35,6 +20,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.rig.base import Controller, RigError
+from workbench.rig.energy import (
+    ACCOUNTING_DEFINITIONS,
+    HYBRID_ACCOUNTINGS,
+    VALVE_ACCOUNTINGS,
+    electrical_energy_j,
+    fixed_pump_energy_j,
+    on_demand_energy_j,
+    saving_percent,
+)
 from workbench.rig.loop import run_closed_loop
 from workbench.rig.params import RigParams
 from workbench.rig.sim import SimulatedRig
@@ -54,16 +48,6 @@ ENERGY_MASS_KG: float = 10.0
 _STEP_PAPER = (50.0, 150.0, 1.0)  # from, to, at t [s]
 _SINE_PAPER = (100.0, 50.0, 0.05)  # mean, amplitude, frequency [Hz]
 _SAW_PAPER = (50.0, 150.0, 10.0)  # from, to, period [s]
-
-HYBRID_ACCOUNTINGS: tuple[str, ...] = ("hybrid_no_regen", "hybrid_regen_net")
-VALVE_ACCOUNTINGS: tuple[str, ...] = ("valve_fixed_pump", "valve_on_demand")
-ACCOUNTING_DEFINITIONS: dict[str, str] = {
-    "hybrid_no_regen": "E_h = sum_k max(V_m i, 0)_k Ts (H-bridge supply, no regeneration)",
-    "hybrid_regen_net": "E_h,net = sum_k (V_m i)_k Ts (braking energy returned to the supply)",
-    "valve_fixed_pump": "E_v = p_s Q_p T / eta_p (fixed pump, excess over the relief valve)",
-    "valve_on_demand": "E_v,d = p_s integral(Q_supply dt) / eta_p (pump delivers only what the valve draws)",
-}
-
 
 class EnergyTestError(ValueError):
     """A test reference the rig cannot follow (e.g. beyond the stroke), or an unknown test.
@@ -121,51 +105,6 @@ def check_reachable(test: str, setpoint_n: np.ndarray, limit_n: float) -> None:
     if float(np.min(r)) <= 0.0:
         raise EnergyTestError(f"test {test!r} asks for {float(np.min(r)):.0f} N: the rod must stay in contact "
                               "(force > 0)", test=test, requested_n=float(np.min(r)), limit_n=limit_n)
-
-
-# --- accounting ---------------------------------------------------------------------------------
-
-def electrical_energy_j(power_w: np.ndarray, ts_s: float, *, regeneration: bool) -> float:
-    """Energy of a per-period supply power (W) over periods of ``ts_s``, J.
-
-    ``power_w[k]`` for k ≥ 1 is the (mean) power of the period that ends at sample k
-    (``power_w[0]`` is the state at the start and is not counted). Without ``regeneration`` negative power (braking)
-    counts as zero: ``Σ_{k≥1} max(p_k, 0)·Ts``; with it, ``Σ_{k≥1} p_k·Ts``.
-    """
-    p = np.asarray(power_w, dtype=float)
-    if p.ndim != 1 or not np.all(np.isfinite(p)):
-        raise ValueError("power_w must be a finite 1-D array")
-    if not (math.isfinite(ts_s) and ts_s > 0.0):
-        raise ValueError(f"ts_s must be finite and > 0, got {ts_s!r}")
-    p = p[1:]
-    if not regeneration:
-        p = np.maximum(p, 0.0)
-    return float(np.sum(p) * ts_s)
-
-
-def fixed_pump_energy_j(supply_pressure_pa: float, pump_flow_m3_s: float, duration_s: float,
-                        efficiency: float) -> float:
-    """E_v = p_s·Q_p·T / η_p, J (the whole pump flow at the supply pressure for the whole test)."""
-    _check_efficiency(efficiency)
-    return supply_pressure_pa * pump_flow_m3_s * duration_s / efficiency
-
-
-def on_demand_energy_j(supply_pressure_pa: float, supply_volume_m3: float, efficiency: float) -> float:
-    """E_v,d = p_s·∫Q_supply dt / η_p, J, from the volume the valve drew from the supply (m³)."""
-    _check_efficiency(efficiency)
-    return supply_pressure_pa * supply_volume_m3 / efficiency
-
-
-def saving_percent(e_conv_j: float, e_new_j: float) -> float:
-    """The paper's Eq. (1): 100 (E_conv − E_new) / E_conv."""
-    if not e_conv_j > 0.0:
-        raise ValueError(f"e_conv_j must be > 0, got {e_conv_j!r}")
-    return 100.0 * (e_conv_j - e_new_j) / e_conv_j
-
-
-def _check_efficiency(efficiency: float) -> None:
-    if not 0.0 < efficiency <= 1.0:
-        raise ValueError(f"efficiency must be in (0, 1], got {efficiency!r}")
 
 
 # --- results ------------------------------------------------------------------------------------

@@ -1,4 +1,7 @@
-"""Energy accounting and the hybrid-vs-valve comparison runner (workbench.pipelines.energy)."""
+"""The hybrid-vs-valve comparison runner (workbench.pipelines.energy).
+
+The accounting integrals themselves are tested in tests/rig/test_energy.py.
+"""
 
 from __future__ import annotations
 
@@ -7,93 +10,16 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from workbench.pipelines.energy import (
-    HYBRID_ACCOUNTINGS,
-    VALVE_ACCOUNTINGS,
     EnergyTestError,
     check_reachable,
     compare_energy,
-    electrical_energy_j,
     energy_setpoint_n,
-    fixed_pump_energy_j,
-    on_demand_energy_j,
-    saving_percent,
 )
+from workbench.rig.energy import HYBRID_ACCOUNTINGS, VALVE_ACCOUNTINGS
 from workbench.rig.params import RigParams
-from workbench.rig.valve import ValveParams, ValveRig
-
-L_PER_MIN = 1e-3 / 60.0
-
-
-# --- the integrals on hand-computable cases ------------------------------------------------------
-
-@settings(derandomize=True, deadline=None, max_examples=30)
-@given(v=st.floats(1.0, 48.0), i=st.floats(0.01, 60.0), n=st.integers(1, 5000), ts=st.sampled_from([0.01, 0.001]))
-def test_constant_power_gives_v_i_t(v, i, n, ts):
-    power = np.full(n + 1, v * i)
-    power[0] = 1e6  # sample k = 0 is the state at the start, never counted
-    for regen in (False, True):
-        assert electrical_energy_j(power, ts, regeneration=regen) == pytest.approx(v * i * n * ts, rel=1e-12)
-
-
-def test_braking_counts_only_with_regeneration():
-    # 10 periods driving at 120 W, 10 braking at -40 W, Ts = 0.01 s
-    power = np.concatenate([[0.0], np.full(10, 120.0), np.full(10, -40.0)])
-    assert electrical_energy_j(power, 0.01, regeneration=False) == pytest.approx(12.0)
-    assert electrical_energy_j(power, 0.01, regeneration=True) == pytest.approx(8.0)
-
-
-def test_fixed_pump_interval():
-    # 15 MPa x 2.5 L/min = 625 W hydraulic; / 0.85 over 40 s
-    assert fixed_pump_energy_j(15e6, 2.5 * L_PER_MIN, 40.0, 0.85) == pytest.approx(625.0 * 40.0 / 0.85)
-    assert on_demand_energy_j(15e6, 1e-3, 0.5) == pytest.approx(15e6 * 1e-3 / 0.5)
-
-
-def test_fixed_pump_energy_equals_the_valve_rigs_sampled_power():
-    """The valve rig reports p_s Q_p / eta_p each period; integrating it gives E_v of the formula."""
-    p = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3)
-    valve = ValveParams()
-    rig = ValveRig(p, valve, noise=False)
-    samples = [rig.start(500.0)] + [rig.step(rig.equilibrium_duty) for _ in range(300)]
-    e = electrical_energy_j(np.array([s.supply_power_w for s in samples]), p.ts_s, regeneration=False)
-    expected = valve.supply_pressure_pa * valve.pump_flow_m3_s * 300 * p.ts_s / valve.pump_efficiency
-    assert e == pytest.approx(expected, rel=1e-12)
-    assert e == pytest.approx(fixed_pump_energy_j(valve.supply_pressure_pa, valve.pump_flow_m3_s, 3.0,
-                                                  valve.pump_efficiency))
-
-
-def test_on_demand_at_hold_is_the_null_leakage():
-    """Holding at null the valve draws only its leakage, ~0.12 L/min, so E_v,d ~ p_s 0.12 L/min T / eta."""
-    p = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3)
-    valve = ValveParams()
-    rig = ValveRig(p, valve, noise=False)
-    rig.start(2356.0)  # close to p_A = p_B = p_s/2: the spool sits at null
-    assert abs(rig.equilibrium_duty) < 0.01
-    for _ in range(200):
-        rig.step(rig.equilibrium_duty)
-    vol = rig.extra_channels()["supply_volume_m3"][-1]
-    e = on_demand_energy_j(valve.supply_pressure_pa, vol, valve.pump_efficiency)
-    assert e == pytest.approx(15e6 * 0.12 * L_PER_MIN * 2.0 / 0.85, rel=0.02)
-
-
-def test_bad_inputs_to_the_integrals():
-    with pytest.raises(ValueError):
-        electrical_energy_j(np.array([0.0, np.nan]), 0.01, regeneration=False)
-    with pytest.raises(ValueError):
-        electrical_energy_j(np.zeros(3), 0.0, regeneration=False)
-    with pytest.raises(ValueError):
-        fixed_pump_energy_j(15e6, 1e-5, 1.0, 1.2)
-    with pytest.raises(ValueError):
-        saving_percent(0.0, 1.0)
-
-
-def test_saving_is_eq1():
-    assert saving_percent(1000.0, 392.9) == pytest.approx(60.71)
-    assert saving_percent(100.0, 150.0) == pytest.approx(-50.0)
-
+from workbench.rig.valve import ValveParams
 
 # --- test references -----------------------------------------------------------------------------
 
