@@ -1,8 +1,9 @@
 """Physics of the rig model: steady state, flows and limits, accuracy, small-signal models.
 
 References are computed here independently of the implementation: quasi-static balances written
-out by hand, geometric limits, RK4 convergence order, and the closed-form P2 of RIG_MODEL 1.4 set
-against the numerical linearisation and against simulated step responses.
+out by hand, geometric limits, RK4 convergence order, and the closed-form P2 of ``rig/MODEL.md``
+("Small-signal model") set against the numerical linearisation and against simulated step
+responses; the shared laws of workbench.rig.hydraulics against their closed forms and limits.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 
 import control
+import numba as nb
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -27,6 +29,7 @@ from workbench.rig import (
     prbs,
     sliding_params,
 )
+from workbench.rig import hydraulics as hyd
 from workbench.rig import model as kernel
 
 P50 = RigParams()
@@ -280,3 +283,83 @@ def test_any_excitation_keeps_the_state_physical(k, preload, offset, amplitude, 
     assert np.all(rec["pressure_a_pa"] < p_ceiling) and np.all(rec["pressure_b_pa"] < p_ceiling)
     assert np.all(rec["pressure_a_pa"] > -p.atmospheric_pressure_pa)
     assert np.all(rec["pressure_b_pa"] > -p.atmospheric_pressure_pa)
+
+
+# --- the shared physics (workbench.rig.hydraulics) against closed forms ----------------------------
+
+def test_smooth_pos_is_zero_below_and_c1_at_its_corners() -> None:
+    w = 5e4
+    assert hyd.smooth_pos(-1.0, w) == 0.0 and hyd.smooth_pos(0.0, w) == 0.0
+    h = 1e-3
+    for x0 in (0.0, w):  # value and slope continuous at both corners
+        lo, hi = hyd.smooth_pos(x0 - h, w), hyd.smooth_pos(x0 + h, w)
+        assert hi - lo == pytest.approx(2.0 * h * (0.0 if x0 == 0.0 else 1.0), abs=1e-6)
+    assert hyd.smooth_pos(w, w) == pytest.approx(w / 2)
+    assert hyd.smooth_pos(3 * w, w) == pytest.approx(2.5 * w)
+
+
+def test_orifice_is_turbulent_far_from_zero_and_laminar_near_it() -> None:
+    ptr = 5e3
+    for dp in (1e6, 5e6):
+        assert hyd.orifice(dp, ptr) == pytest.approx(np.sqrt(dp), rel=1e-5)
+        assert hyd.orifice(-dp, ptr) == -hyd.orifice(dp, ptr)
+    assert hyd.orifice(1.0, ptr) == pytest.approx(1.0 / np.sqrt(ptr), rel=1e-7)
+    assert hyd.orifice(0.0, ptr) == 0.0
+
+
+def test_bulk_modulus_is_the_series_compliance_of_oil_and_air() -> None:
+    """At p = 0 gauge (air at p_atm): 1/β_e = (1 - α)/β + α/(n p_atm); α = 0 gives β; stiffer with p."""
+    p = RigParams()
+    beta, alpha, n, patm = p.bulk_modulus_pa, p.air_fraction, p.polytropic_index, p.atmospheric_pressure_pa
+    assert 1.0 / hyd.beta_eff(0.0, beta, alpha, n, patm) == pytest.approx((1 - alpha) / beta + alpha / (n * patm),
+                                                                         rel=1e-12)
+    assert hyd.beta_eff(3e6, beta, 0.0, n, patm) == beta
+    pressures = np.linspace(-0.9e5, 20e6, 200)
+    values = np.array([hyd.beta_eff(q, beta, alpha, n, patm) for q in pressures])
+    assert np.all(np.diff(values) > 0) and values[-1] < beta
+    # the numerical floor: below 1e-3 p_atm absolute the law is frozen at its floor value, finite
+    floor = hyd.beta_eff(-patm * (1 - 1e-3), beta, alpha, n, patm)
+    assert hyd.beta_eff(-2 * patm, beta, alpha, n, patm) == floor
+    assert 0.0 < floor < 1e3
+
+
+def test_stribeck_friction_limits() -> None:
+    fc, fs, vs, ve, sig = 50.0, 80.0, 5e-3, 1e-3, 1500.0
+    assert hyd.stribeck_friction(0.0, fc, fs, vs, ve, sig) == 0.0
+    for v in (0.1, 0.5):  # far beyond v_s and v_eps: Coulomb + viscous, odd
+        assert hyd.stribeck_friction(v, fc, fs, vs, ve, sig) == pytest.approx(fc + sig * v, rel=1e-9)
+        assert hyd.stribeck_friction(-v, fc, fs, vs, ve, sig) == -hyd.stribeck_friction(v, fc, fs, vs, ve, sig)
+    # near v_eps the breakaway force shows: above the Coulomb level
+    assert hyd.stribeck_friction(3e-3, fc, fs, vs, ve, sig) > fc + sig * 3e-3
+
+
+def test_end_stops_and_contact_force() -> None:
+    ls, kst, cst = 0.3, 5e7, 5e3
+    assert hyd.end_stop_force(0.15, 1.0, ls, kst, cst) == 0.0
+    assert hyd.end_stop_force(ls + 1e-4, 0.0, ls, kst, cst) == pytest.approx(-5e3)
+    assert hyd.end_stop_force(-1e-4, 0.0, ls, kst, cst) == pytest.approx(5e3)
+    xc, k, c = 0.02, 50e3, 100.0
+    assert hyd.contact_force(xc, 1.0, xc, k, c) == 0.0  # touching: no force
+    assert hyd.contact_force(xc + 0.1, 0.2, xc, k, c) == pytest.approx(5000.0 + 20.0)
+    # a contact cannot pull: retracting faster than k d / c = 500 mm/s at 1 mm gives 0, not < 0
+    assert hyd.contact_force(xc + 1e-3, -0.6, xc, k, c) == 0.0
+
+
+@nb.njit
+def _oscillator(x, u, P, dx):
+    dx[0] = x[1]
+    dx[1] = -P[0] * x[0] + u
+
+
+def test_rk4_steps_is_fourth_order() -> None:
+    """x'' = -ω² x + u from (1, 0): error at t = 1 against the closed form falls 16x per halved step."""
+    omega2 = 4.0
+    P = np.array([omega2])
+    errors = []
+    for n in (20, 40, 80):
+        x = np.array([1.0, 0.0])
+        scratch = [np.empty(2) for _ in range(5)]
+        hyd.rk4_steps(_oscillator, x, 0.0, P, n, 1.0 / n, *scratch)
+        errors.append(abs(x[0] - np.cos(np.sqrt(omega2))))
+    assert errors[0] / errors[1] == pytest.approx(16.0, rel=0.05)
+    assert errors[1] / errors[2] == pytest.approx(16.0, rel=0.05)

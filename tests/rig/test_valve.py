@@ -1,4 +1,5 @@
-"""The valve-controlled rig (workbench.rig.valve): parameters, kernel, equilibrium, Rig contract."""
+"""The valve-controlled rig (workbench.rig.valve): parameters, kernel, equilibrium, Rig contract, and
+its agreement with the hybrid model where the two share the physics."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from workbench.rig import hydraulics as hyd
+from workbench.rig import model as kernel
 from workbench.rig.base import Rig, RigError, RigParamError
 from workbench.rig.params import RigParams
 from workbench.rig.valve import (
@@ -279,3 +282,82 @@ def test_rk4_agrees_with_an_adaptive_reference():
         assert sample.pressure_a_pa == pytest.approx(y[1], abs=2e3)  # 2 kPa of ~MPa
         assert sample.position_m == pytest.approx(y[3], abs=1e-7)
     assert rig.extra_channels()["supply_volume_m3"][-1] == pytest.approx(y[5], rel=1e-5)
+
+
+# --- agreement with the hybrid: same cylinder, spring, friction, oil ------------------------------
+
+def _hybrid_deriv(params: RigParams, pa: float, pb: float, xp: float, v: float) -> np.ndarray:
+    x = np.array([0.0, 0.0, pa, pb, xp, v, 0.0])
+    dx = np.empty(kernel.N_KSTATE)
+    kernel.rhs(x, 0.0, kernel.pack_params(params), dx)
+    return dx
+
+
+def _hand_piston_force(p: RigParams, pa: float, pb: float, xp: float, v: float) -> float:
+    """p_A A1 - p_B A2 - F_env - F_fr + F_stop written out from rig/MODEL.md ("Shared physics")."""
+    d = xp - p.contact_position_m
+    f_env = max(p.stiffness_n_per_m * d + p.env_damping_n_s_per_m * v, 0.0) if d > 0 else 0.0
+    f_fr = ((p.seal_coulomb_n + (p.seal_breakaway_n - p.seal_coulomb_n) * math.exp(-(v / p.seal_stribeck_speed_m_s) ** 2))
+            * math.tanh(v / p.seal_reg_speed_m_s) + p.seal_viscous_n_s_per_m * v)
+    if xp > p.stroke_m:
+        f_stop = -p.end_stop_stiffness_n_per_m * (xp - p.stroke_m) - p.end_stop_damping_n_s_per_m * v
+    elif xp < 0.0:
+        f_stop = -p.end_stop_stiffness_n_per_m * xp - p.end_stop_damping_n_s_per_m * v
+    else:
+        f_stop = 0.0
+    return pa * p.piston_area_m2 - pb * p.annulus_area_m2 - f_env - f_fr + f_stop
+
+
+@settings(derandomize=True, deadline=None, max_examples=60)
+@given(pa=st.floats(-0.09e6, 14e6), pb=st.floats(-0.09e6, 14e6), xp=st.floats(-2e-3, 0.302),
+       v=st.floats(-0.2, 0.2), stiffness=st.sampled_from([10e3, 50e3]), mass=st.sampled_from([10.0, 40.0]),
+       coulomb=st.sampled_from([0.0, 50.0, 300.0]))
+def test_same_state_same_force_and_acceleration(pa, pb, xp, v, stiffness, mass, coulomb):
+    """For the same chamber pressures and piston state the two models see the same contact force and
+    the same acceleration, bit for bit, and both equal the equation written out by hand."""
+    p = dataclasses.replace(RigParams(), stiffness_n_per_m=stiffness, moving_mass_kg=mass, seal_coulomb_n=coulomb,
+                            seal_breakaway_n=max(80.0, coulomb))
+    dx = _hybrid_deriv(p, pa, pb, xp, v)
+    prm = _param_vector(p, ValveParams())
+    dy = np.empty(_N_STATE)
+    _rhs(np.array([0.3, pa, pb, xp, v, 0.0, 0.0, 0.0]), 0.3, prm, dy)
+    assert dy[3] == dx[4] == v
+    assert dy[4] == dx[5]
+    assert hyd.rig_contact_force(xp, v, prm) == kernel.env_force(xp, v, kernel.pack_params(p))
+    assert dx[5] * mass == pytest.approx(_hand_piston_force(p, pa, pb, xp, v), rel=1e-9, abs=1e-6)
+
+
+@settings(derandomize=True, deadline=None, max_examples=40)
+@given(pa=st.floats(0.3e6, 7e6), dpb=st.floats(-0.29e6, 0.29e6), xp=st.floats(0.0, 0.3), v=st.floats(-0.1, 0.1))
+def test_same_chamber_compliance_when_no_flow_enters(pa, dpb, xp, v):
+    """Blocked hydraulics (hybrid: pump at rest, no leakage, every valve closed; valve: spool at null,
+    no null leakage): the chamber pressures move only by the piston, dp/dt = ∓β_e(p) A v / V, identical."""
+    p = dataclasses.replace(RigParams(), internal_leakage_m3_per_s_pa=0.0, external_leakage_m3_per_s_pa=0.0,
+                            piston_leakage_m3_per_s_pa=0.0)
+    pb = pa + dpb
+    dx = _hybrid_deriv(p, pa, pb, xp, v)
+    dy = np.empty(_N_STATE)
+    _rhs(np.array([0.0, pa, pb, xp, v, 0.0, 0.0, 0.0]), 0.0, _param_vector(p, ValveParams(null_leakage_m3_s=0.0)), dy)
+    assert dy[1] == dx[2] and dy[2] == dx[3]
+    va = p.dead_volume_a_m3 + p.piston_area_m2 * xp
+    beta_a = hyd.beta_eff(pa, p.bulk_modulus_pa, p.air_fraction, p.polytropic_index, p.atmospheric_pressure_pa)
+    assert dy[1] == pytest.approx(-beta_a * p.piston_area_m2 * v / va, rel=1e-12, abs=1e-9)
+
+
+def test_both_rigs_read_the_same_cylinder_from_the_same_params():
+    """The valve vector starts with the hybrid's: every RigParams value sits where the hybrid reads it."""
+    p = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3, seal_viscous_n_s_per_m=900.0)
+    prm = _param_vector(p, ValveParams())
+    np.testing.assert_array_equal(prm[:len(kernel.KERNEL_FIELDS)], kernel.pack_params(p))
+    assert ValveRig(p).load == CylinderLoad.from_rig_params(p)
+
+
+def test_equilibrium_duty_and_restart_after_close():
+    rig = ValveRig(_params())
+    with pytest.raises(RigError):
+        _ = rig.equilibrium_duty
+    rig.start(800.0)
+    rig.close()
+    rig.close()
+    with pytest.raises(RigError):
+        rig.start(800.0)
