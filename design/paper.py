@@ -1,7 +1,7 @@
 """The seed paper's numbers, and the one place where its units are converted to SI.
 
 The paper (Robust force control of a hybrid actuator using QFT) states forces in a unit that is
-consistent with its Table 1 only if it is 10 N (daN); see ``shared/RIG_MODEL.md`` section 1.1.
+consistent with its Table 1 only if it is 10 N (daN); see ``rig/MODEL.md``, section "Units".
 Its duty is a fraction. So:
 
 * a force of ``f`` paper units is ``f * PAPER_FORCE_UNIT_N`` newtons;

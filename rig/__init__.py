@@ -2,7 +2,9 @@
 
 Public names: :class:`RigParams` (all parameters), :class:`SimulatedRig` (implements :class:`Rig`),
 :func:`simulate_batch`, :func:`operating_point`, the signals (:func:`prbs`, :func:`ladder`, ...),
-the small-signal models (:func:`p2_from_params`, :func:`linearize`), the other rigs
+the small-signal models (:func:`p2_from_params`, :func:`linearize`), the energy accounting
+(:func:`electrical_energy_j`, :func:`fixed_pump_energy_j`, :func:`on_demand_energy_j`,
+:func:`saving_percent`), the other rigs
 (:class:`LinearRig`, :class:`ReplayRig`, :class:`ValveRig`; the network rig is
 :mod:`workbench.rig.net`), the :class:`SafetySupervisor` and the runners
 (:func:`run_open_loop`, :func:`run_closed_loop`), plus everything of :mod:`workbench.rig.base`.
@@ -25,6 +27,8 @@ from workbench.rig.base import (
 )
 
 _LAZY = {
+    "workbench.rig.energy": ("ACCOUNTING_DEFINITIONS", "HYBRID_ACCOUNTINGS", "VALVE_ACCOUNTINGS", "electrical_energy_j",
+                             "fixed_pump_energy_j", "on_demand_energy_j", "saving_percent"),
     "workbench.rig.linear": ("LinearRig",),
     "workbench.rig.linearize": ("LinearModel", "linearize", "p2_from_params", "p2_tf", "sliding_params"),
     "workbench.rig.loop": ("run_closed_loop", "run_open_loop"),

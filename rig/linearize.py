@@ -1,4 +1,4 @@
-"""Small-signal models of the rig: the quasi-static P2 of RIG_MODEL.md 1.4 and a numerical Jacobian.
+"""Small-signal models of the rig: the quasi-static P2 of ``rig/MODEL.md`` and a numerical Jacobian.
 
 :func:`p2_from_params` evaluates the closed-form formulas (quasi-static motor, stiff oil)::
 
@@ -10,7 +10,7 @@
 
 :func:`linearize` differentiates the full nonlinear RHS (central differences) at the *sliding*
 steady state: the Coulomb/Stribeck terms of the seal and of the motor are switched off, because at
-v = 0 the regularised stiction would act as a damper of F_s/v_eps (RIG_MODEL.md 1.4).
+v = 0 the regularised stiction would act as a damper of F_s/v_eps (``rig/MODEL.md``, "Small-signal model").
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Every physical and numerical parameter of the simulated hybrid actuator, in one frozen dataclass.
 
-The equations, the values and the reason for each value are in ``shared/RIG_MODEL.md`` (section
-1.3); the defaults below are those values, in SI units (gauge pressures in Pa, flows in m^3/s).
+The equations, the values and the reason for each value are in ``rig/MODEL.md`` (section
+"Parameters"); the defaults below are those values, in SI units (gauge pressures in Pa, flows in m^3/s).
 Each field carries its unit and its allowed (inclusive) range as ``dataclasses.field`` metadata;
 ``__post_init__`` checks every field and a few relations between fields and raises
 :class:`~workbench.rig.base.RigParamError` naming the field, the allowed range and the value.
@@ -43,7 +43,7 @@ _ROD_DIAMETER_M = 0.020
 
 @dataclass(frozen=True)
 class RigParams:
-    """Parameters of the PWM motor / gear pump / cylinder / spring rig (RIG_MODEL.md table 1.3).
+    """Parameters of the PWM motor / gear pump / cylinder / spring rig (``rig/MODEL.md``, "Parameters").
 
     All fields are floats in SI units (the unit is in the name and in ``field.metadata["unit"]``).
     Build variants with ``dataclasses.replace``; load and save with :meth:`from_toml`,
@@ -250,7 +250,7 @@ class RigParams:
     def to_toml(self) -> str:
         """TOML text with one table per group, each value commented with its unit; round-trips."""
         info = self.field_info()
-        lines = ["# Hybrid actuator rig parameters (SI units; pressures gauge). See RIG_MODEL.md 1.3."]
+        lines = ["# Hybrid actuator rig parameters (SI units; pressures gauge). See rig/MODEL.md, Parameters."]
         for group in PARAM_GROUPS:
             lines.append("")
             lines.append(f"[{group}]")

@@ -75,7 +75,7 @@ def operating_point(params: RigParams, preload_n: float, *, tol: float = 1e-8) -
     dw/dt, dp_A/dt, dp_B/dt and dv/dt vanish (``scipy.optimize.fsolve`` on the model's RHS, started
     from the quasi-static solution: p_B = p_T, p_A from the force balance, w feeding the leakage).
 
-    At the defaults and 5 kN this gives (any k; computed, compare RIG_MODEL.md 1.3): u0 = 0.4490,
+    At the defaults and 5 kN this gives (any k; computed, compare ``rig/MODEL.md``, "Operating point"): u0 = 0.4490,
     i = 8.231 A, w = 187.1 rad/s, p_A = 4.1287 MPa, p_B = 0.19974 MPa (265 Pa below p_T: the POCV
     feeds line B's external leakage), supply power 88.7 W; x_p = 186.7 / 120.0 / 86.7 mm at
     k = 30 / 50 / 75 kN/m.
@@ -177,7 +177,7 @@ class SimulatedRig:
         self._op: OperatingPoint | None = None
         self._closed = False
         self._last: Sample | None = None
-        # RK4 stability on the regularised-stiction mode F_s / (m v_eps) (RIG_MODEL.md 3)
+        # RK4 stability on the regularised-stiction mode F_s / (m v_eps) (rig/MODEL.md, "Integration")
         lam = params.seal_breakaway_n / (params.moving_mass_kg * params.seal_reg_speed_m_s)
         if lam * params.dt_s > 2.78:
             log.warning("dt_s = %g s exceeds the RK4 stability bound 2.78/%.3g s^-1 of the stiction mode",
