@@ -88,7 +88,7 @@ def main() -> None:
     res["valve_extra"] = _h(np.column_stack([extra[n] for n in sorted(extra)]))
     res["valve_final_force_n"] = float(arr[-1, 3])
     res["valve_supply_volume_m3"] = float(extra["supply_volume_m3"][-1])
-    res["hybrid_final_force_n"] = float(traj[-1, 4])
+    res["hybrid_final_position_m"] = float(traj[-1, 4])
     res["load_average"] = list(os.getloadavg())
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))

@@ -17,7 +17,8 @@ Laws on scalars (SI units):
 
 Blocks on the rig parameter vector (order :data:`KERNEL_FIELDS`, i.e. ``RigParams.field_names()``;
 the valve rig's vector is this one followed by its own entries, so both read the cylinder, spring,
-friction and oil from the same positions): :func:`chamber_volumes`, :func:`chamber_compliance_pa`,
+friction and oil from the same positions): :func:`chamber_volumes`, :func:`oil_bulk_modulus_pa`
+(β_e with the rig's oil),
 :func:`rig_contact_force` and :func:`piston_acceleration`.
 
 Integration: :func:`rk4_steps` is the one classical fixed-step RK4 loop; it takes the right-hand
@@ -52,7 +53,7 @@ import numba as nb
 from workbench.rig.params import RigParams
 
 __all__ = [
-    "KERNEL_FIELDS", "KERNEL_INDEX", "beta_eff", "chamber_compliance_pa", "chamber_volumes", "contact_force",
+    "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "VOLUME_FLOOR_FRACTION", "beta_eff", "oil_bulk_modulus_pa", "chamber_volumes", "contact_force",
     "end_stop_force", "orifice", "piston_acceleration", "rig_contact_force", "rk4_steps", "smooth_pos",
     "stribeck_friction",
 ]
@@ -169,7 +170,7 @@ def chamber_volumes(xp, P):
 
 
 @nb.njit(cache=True, inline="always")
-def chamber_compliance_pa(p, P):
+def oil_bulk_modulus_pa(p, P):
     """``β_e(p)`` of the rig's oil at gauge pressure ``p`` (Pa): :func:`beta_eff` with the rig's values."""
     return beta_eff(p, P[_BETA], P[_ALPHA], P[_NPOLY], P[_PATM])
 

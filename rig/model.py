@@ -43,8 +43,8 @@ import numpy as np
 from workbench.rig.hydraulics import (
     KERNEL_FIELDS,
     KERNEL_INDEX,
-    chamber_compliance_pa,
     chamber_volumes,
+    oil_bulk_modulus_pa,
     orifice,
     piston_acceleration,
     rig_contact_force,
@@ -151,9 +151,9 @@ def rhs(x, u, P, dx):
     va, vb = chamber_volumes(xp, P)
     qpump = P[_DP] * w
     qleak = (P[_CI] + P[_CC]) * dpl
-    dpa = (chamber_compliance_pa(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
+    dpa = (oil_bulk_modulus_pa(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
                                                  - P[_A1] * v)
-    dpb = (chamber_compliance_pa(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
+    dpb = (oil_bulk_modulus_pa(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
                                                  + P[_A2] * v)
     dx[0] = di
     dx[1] = dw

@@ -58,8 +58,8 @@ from workbench.rig.base import RigError, RigParamError, Sample
 from workbench.rig.hydraulics import (
     KERNEL_FIELDS,
     KERNEL_INDEX,
-    chamber_compliance_pa,
     chamber_volumes,
+    oil_bulk_modulus_pa,
     orifice,
     piston_acceleration,
     rig_contact_force,
@@ -236,7 +236,7 @@ _RIG_PARAM_NAMES: dict[str, str] = {
 # entries, so the shared cylinder, spring, friction and oil blocks of workbench.rig.hydraulics read
 # the same positions in both models.
 _N_RIG = len(KERNEL_FIELDS)
-_PS, _PT, _KV, _XLK, _TAUV, _QP = range(_N_RIG, _N_RIG + 6)
+_PS, _PT_VALVE, _KV, _XLK, _TAUV, _QP = range(_N_RIG, _N_RIG + 6)
 _N_PRM = _N_RIG + 6
 _PTR = KERNEL_INDEX["orifice_transition_pa"]
 _CC = KERNEL_INDEX["piston_leakage_m3_per_s_pa"]
@@ -250,7 +250,7 @@ def _rhs(y, u, prm, dy):
     xv, pa, pb, x, v = y[0], y[1], y[2], y[3], y[4]
     us = min(max(u, -1.0), 1.0)
     dy[0] = (us - xv) / prm[_TAUV]
-    kv, xlk, ps, pt, ptr = prm[_KV], prm[_XLK], prm[_PS], prm[_PT], prm[_PTR]
+    kv, xlk, ps, pt, ptr = prm[_KV], prm[_XLK], prm[_PS], prm[_PT_VALVE], prm[_PTR]
     a_pa = kv * (max(xv, 0.0) + xlk)
     a_at = kv * (max(-xv, 0.0) + xlk)
     q_pa = a_pa * orifice(ps - pa, ptr)
@@ -259,8 +259,8 @@ def _rhs(y, u, prm, dy):
     q_b = q_pb - a_pa * orifice(pb - pt, ptr)  # a_BT = a_PA
     q_c = prm[_CC] * (pa - pb)
     va, vb = chamber_volumes(x, prm)
-    dy[1] = chamber_compliance_pa(pa, prm) / va * (q_a - q_c - prm[_A1] * v)
-    dy[2] = chamber_compliance_pa(pb, prm) / vb * (q_b + q_c + prm[_A2] * v)
+    dy[1] = oil_bulk_modulus_pa(pa, prm) / va * (q_a - q_c - prm[_A1] * v)
+    dy[2] = oil_bulk_modulus_pa(pb, prm) / vb * (q_b + q_c + prm[_A2] * v)
     dy[3] = v
     dy[4] = piston_acceleration(pa, pb, x, v, prm)
     q_sup = q_pa + q_pb
@@ -280,7 +280,7 @@ def _param_vector(params: RigParams, valve: ValveParams) -> np.ndarray:
     """The kernel's parameter vector: ``pack_params(params)`` then p_s, p_T, K_v, x_lk, tau_v, Q_p."""
     prm = np.empty(_N_PRM)
     prm[:_N_RIG] = [getattr(params, name) for name in KERNEL_FIELDS]
-    prm[_PS], prm[_PT] = valve.supply_pressure_pa, valve.tank_pressure_pa
+    prm[_PS], prm[_PT_VALVE] = valve.supply_pressure_pa, valve.tank_pressure_pa
     prm[_KV], prm[_XLK] = valve.valve_coefficient_m3_s_sqrt_pa, valve.null_leak_opening
     prm[_TAUV], prm[_QP] = valve.spool_time_constant_s, valve.pump_flow_m3_s
     return prm
