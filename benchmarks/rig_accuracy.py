@@ -7,8 +7,12 @@ Cases (noise off, start at rest at 5 kN):
 * ``closed_loop_pid75_k75``: lockstep ``step()`` under the paper's 75 kN/m PID (gains converted by
   ``workbench.design.paper``; a plain positional PID written here, not the project controller) on
   the paper ladder 2-4-6-8 kN, 20 s at 75 kN/m: max |error| of force and duty vs the 1 us run.
+* ``valve_spool_steps_k10``: the valve-controlled rig (the same RK4 loop, ``rig.hydraulics``) at the
+  energy tests' 10 kN/m and 10 kg, 5 s of 0.2 s spool steps of ±0.3 about the hold command from
+  1 kN: max |error| of force and p_A, relative error of the supply volume.
 
-Writes ``benchmarks/results/rig_accuracy.json``. Run: ``python benchmarks/rig_accuracy.py``.
+Writes ``benchmarks/results/rig_accuracy.json``. Run: ``python benchmarks/rig_accuracy.py [case ...]``
+(all cases by default; naming cases re-runs only those and updates them in the existing file).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numba
 import numpy as np
 
 from workbench.design.paper import PAPER_LADDER_PAPER_UNITS, PAPER_LADDER_STEP_S, PAPER_PIDS, force_paper_to_n
-from workbench.rig import RigError, RigParams, SimulatedRig, ladder, prbs
+from workbench.rig import RigError, RigParams, SimulatedRig, ValveRig, ladder, prbs
 
 OUT = Path(__file__).resolve().parent / "results" / "rig_accuracy.json"
 REF_DT_S = 1e-6
@@ -66,9 +70,52 @@ def closed_loop(p: RigParams, dt_s: float) -> tuple[np.ndarray, np.ndarray, floa
     return f, u, time.process_time() - t0
 
 
+def valve_run(p: RigParams, steps: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Valve rig from rest at 1 kN, spool command u0 + steps; force, p_A, final supply volume, CPU time."""
+    rig = ValveRig(dataclasses.replace(p, dt_s=dt_s), noise=False)
+    rig.start(1000.0)
+    u0 = rig.equilibrium_duty
+    t0 = time.process_time()
+    samples = [rig.step(u0 + float(du)) for du in steps]
+    cpu = time.process_time() - t0
+    volume = float(rig.extra_channels()["supply_volume_m3"][-1])
+    return (np.array([s.force_n for s in samples]), np.array([s.pressure_a_pa for s in samples]), volume, cpu)
+
+
+def valve_case() -> dict:
+    p10 = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3, moving_mass_kg=10.0)
+    steps = np.repeat(np.random.default_rng(2).choice([-0.3, 0.3], size=25), 20)  # 5 s
+    f_ref, pa_ref, vol_ref, cpu_ref = valve_run(p10, steps, REF_DT_S)
+    rows = []
+    for dt in (1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4):
+        try:
+            f, pa, vol, cpu = valve_run(p10, steps, dt)
+            rows.append({"dt_s": dt, "max_err_force_n": float(np.max(np.abs(f - f_ref))),
+                         "max_err_pressure_a_pa": float(np.max(np.abs(pa - pa_ref))),
+                         "rel_err_supply_volume": abs(vol - vol_ref) / vol_ref, "cpu_s": cpu})
+        except RigError as exc:
+            rows.append({"dt_s": dt, "diverged": True, "detail": str(exc)})
+        print(rows[-1], file=sys.stderr)
+    return {"duration_s": 5.0, "stiffness_n_per_m": 10e3, "reference_cpu_s": cpu_ref, "rows": rows,
+            "machine": machine()}
+
+
 def main() -> None:
+    only = sys.argv[1:]
+    if only:
+        known = {"valve_spool_steps_k10": valve_case}
+        unknown = sorted(set(only) - set(known))
+        if unknown:
+            raise SystemExit(f"unknown case(s) {unknown}: this script re-runs only {sorted(known)} alone")
+        results = json.loads(OUT.read_text()) if OUT.is_file() else {"cases": {}}
+        for name in only:
+            results["cases"][name] = known[name]()
+        OUT.write_text(json.dumps(results, indent=2))
+        print(OUT)
+        return
     u_full = prbs(n_bits=8, amplitude=0.5, bit_period_s=0.3, n_periods=3, offset=0.45)
-    results: dict = {"what": "max abs error vs an RK4 reference at dt = 1 us, noise off, start at rest at 5 kN",
+    results: dict = {"what": "max abs error vs an RK4 reference at dt = 1 us, noise off (hybrid cases start at "
+                             "rest at 5 kN)",
                      "reference_dt_s": REF_DT_S, "machine": machine(), "cases": {}}
     # --- 3 s at k = 75 -----------------------------------------------------------------------
     p75 = dataclasses.replace(RigParams(), stiffness_n_per_m=75e3)
@@ -112,6 +159,8 @@ def main() -> None:
         print(rows[-1], file=sys.stderr)
     results["cases"]["closed_loop_pid75_k75"] = {"duration_s": 20.0, "stiffness_n_per_m": 75e3,
                                                  "reference_cpu_s": cpu_ref, "rows": rows}
+    # --- the valve-controlled rig ------------------------------------------------------------
+    results["cases"]["valve_spool_steps_k10"] = valve_case()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))
     print(OUT)
