@@ -55,6 +55,9 @@ def acquire(
     no_noise: bool = typer.Option(False, "--no-noise", help="Switch the load-cell noise off (simulation)."),
     rig_params: Path = typer.Option(None, "--rig-params", help="TOML of RigParams overrides (simulation)."),
     force: bool = typer.Option(False, "--force", help="Recompute even when the store has this experiment."),
+    accept_mismatch: bool = typer.Option(
+        False, "--accept-mismatch",
+        help="Use a replay whose recorded stiffness, Ts, PRBS plan or rig parameters differ (named in the manifest)."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
     """Run PRBS identification experiments, one store version per stiffness.
@@ -82,7 +85,7 @@ def acquire(
     check_fields(plan)
     check_fields(plan.prbs, "prbs")
     st = state(ctx)
-    results = run_acquire(st.store(), plan, force=force,
+    results = run_acquire(st.store(), plan, force=force, accept_mismatch=accept_mismatch,
                           progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results(results, as_json)
     _exit_for(results)
@@ -311,28 +314,78 @@ def sim_rig_factory(params_file: Path | None, *, default_noise: bool = True):
 
 @rig_app.command("serve")
 def rig_serve(
-    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback unless told otherwise)."),
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback; others need --allow-remote)."),
     port: int = typer.Option(7600, "--port", help="TCP port (0 picks a free one and prints it)."),
     pace: str = typer.Option("lockstep", "--pace", help="lockstep (as fast as the client) or realtime (1/Ts)."),
     rig_params: Path = typer.Option(None, "--rig-params", help="TOML of RigParams overrides."),
-    max_connections: int = typer.Option(None, "--max-connections", help="Stop after this many clients."),
+    max_connections: int = typer.Option(None, "--max-connections", help="Stop after this many connections."),
+    allow_remote: bool = typer.Option(False, "--allow-remote",
+                                      help="Allow a non-loopback --host (needs a token: --token-file or "
+                                           "WORKBENCH_RIG_TOKEN)."),
+    token_file: Path = typer.Option(None, "--token-file", help="File holding the shared secret (HMAC challenge)."),
+    watchdog_s: float = typer.Option(0.05, "--watchdog-s", help="Realtime: safe state after this long without a command, s."),
+    idle_timeout_s: float = typer.Option(30.0, "--idle-timeout-s", help="Lockstep: safe state and drop after this long idle, s."),
+    handshake_timeout_s: float = typer.Option(2.0, "--handshake-timeout-s", help="Longest handshake, s."),
+    stop_ramp_per_s: float = typer.Option(10.0, "--stop-ramp-per-s", help="Duty ramp rate of a safety stop, 1/s."),
+    stroke_margin_m: float = typer.Option(0.01, "--stroke-margin-m", help="Stroke limit inside each end stop, m."),
+    record: Path = typer.Option(None, "--record", help="Write what the rig side saw and did to this MCAP file."),
 ) -> None:
     """Serve the simulated rig over TCP with the network-rig protocol (rig/PROTOCOL.md).
 
-    Clients (`workbench acquire --rig tcp://HOST:PORT`, `workbench.rig.net.NetworkRig`) may set
-    the stiffness, seed and noise in their setup. Stop with Ctrl-C.
+    The rig side runs its own safety supervisor (limits from the rig parameters; a client can
+    only tighten them), a watchdog and a duty ramp to 0 on every stop. Clients (`workbench acquire
+    --rig tcp://HOST:PORT`, `workbench.rig.net.NetworkRig`) may set the stiffness, seed and noise
+    in their setup. Stop with Ctrl-C.
     """
-    from workbench.rig.net import serve
+    import contextlib
+    import math
+    import threading
 
-    def ready(h: str, p: int) -> None:
-        typer.echo(f"tcp://{h}:{p}")
-        stderr.print(f"serving the simulated rig on tcp://{h}:{p} ({pace}); Ctrl-C stops")
+    from workbench.pipelines.errors import PipelineError
+    from workbench.rig import RigParams
+    from workbench.rig.base import RigParamError
+    from workbench.rig.net import RigServer, ServerConfig, format_url, is_loopback, load_token, rig_side_limits
 
+    params = RigParams() if rig_params is None else RigParams.from_toml(rig_params)
     try:
-        serve(sim_rig_factory(rig_params), host, port, pace=pace, max_connections=max_connections,
-              ready_callback=ready)
-    except KeyboardInterrupt:
-        stderr.print("stopped")
+        token = load_token(token_file)
+        if not is_loopback(host) and not allow_remote:
+            raise PipelineError(f"--host {host} is not a loopback address: serving a rig to the network needs "
+                                "--allow-remote and a shared token (--token-file or WORKBENCH_RIG_TOKEN)")
+        config = ServerConfig(pace=pace, limits=rig_side_limits(params, stroke_margin_m=stroke_margin_m),
+                              watchdog_s=watchdog_s, idle_timeout_s=idle_timeout_s,
+                              handshake_timeout_s=handshake_timeout_s, stop_ramp_per_s=stop_ramp_per_s, token=token)
+    except RigParamError as exc:
+        raise PipelineError(str(exc)) from None
+    with contextlib.ExitStack() as stack:
+        recorder = None
+        if record is not None:
+            from workbench.datasets import McapRecorder
+
+            mc = stack.enter_context(McapRecorder(record, session={"stage": "rig_serve", "pace": pace,
+                                                                   "rig_params": params.digest()}))
+            lock = threading.Lock()
+
+            def recorder(topic: str, t_ns: int, message) -> None:
+                clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in message.items()}
+                with lock:
+                    mc.write(topic, t_ns, clean)
+        try:
+            server = RigServer(sim_rig_factory(rig_params), host, port, config=config, allow_remote=allow_remote,
+                               recorder=recorder)
+        except RigParamError as exc:
+            raise PipelineError(str(exc)) from None
+
+        def ready(h: str, p: int) -> None:
+            url = format_url(h, p)
+            typer.echo(url)
+            auth = ", token required" if token is not None else ""
+            stderr.print(f"serving the simulated rig on {url} ({pace}{auth}); Ctrl-C stops", highlight=False)
+
+        try:
+            server.serve_forever(max_connections=max_connections, ready_callback=ready)
+        except KeyboardInterrupt:
+            stderr.print("stopped")
 
 
 @app.command()

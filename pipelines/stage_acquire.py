@@ -67,13 +67,28 @@ def _replay_source(ref: str):
     path = Path(ref)
     if not path.exists():
         raise PipelineError(f"replay: {path} does not exist")
-    df = read_table(path) if path.suffix == ".parquet" else mcap_table(read_mcap(path))
+    metadata = None
+    if path.suffix == ".parquet":
+        df = read_table(path)
+    else:
+        data = read_mcap(path)
+        df = mcap_table(data)
+        manifest = data.manifest or {}
+        experiment = manifest.get("experiment") or {}
+        metadata = {"stiffness_n_per_m": experiment.get("stiffness_n_per_m"), "ts_s": manifest.get("ts_s"),
+                    "prbs": experiment.get("prbs"), "rig_params": manifest.get("rig_params")}
+        metadata = {k: v for k, v in metadata.items() if v is not None}
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return df, digest
+    return df, digest, metadata
 
 
-def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tuple[Rig, dict]:
-    """Open the rig named by ``rig_ref``; returns the rig and what identifies it for the cache."""
+def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool, expect: dict | None = None,
+             accept_mismatch: bool = False) -> tuple[Rig, dict]:
+    """Open the rig named by ``rig_ref``; returns the rig and what identifies it for the cache.
+
+    A replay is checked against ``expect`` (stiffness, Ts, PRBS plan, rig parameters of the
+    experiment asked for): a mismatch is refused unless ``accept_mismatch``.
+    """
     if rig_ref == "sim":
         from workbench.rig import SimulatedRig
 
@@ -86,10 +101,19 @@ def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tupl
         # a real experiment is never a cache hit: the world may have changed
         return rig, {"rig": rig_ref, "acquired_at_ns": time.time_ns()}
     if rig_ref.startswith("replay:"):
+        from workbench.rig.base import RigError
         from workbench.rig.replay import ReplayRig
 
-        df, digest = _replay_source(rig_ref.removeprefix("replay:"))
-        return ReplayRig(table_to_recording(df)), {"rig": "replay", "replay_sha256": digest}
+        df, digest, metadata = _replay_source(rig_ref.removeprefix("replay:"))
+        try:
+            rig = ReplayRig(table_to_recording(df), metadata=metadata, expect=expect,
+                            accept_mismatch=accept_mismatch)
+        except RigError as exc:
+            raise PipelineError(f"replay: {exc}") from None
+        key = {"rig": "replay", "replay_sha256": digest}
+        if rig.mismatches:
+            key["replay_mismatch"] = list(rig.mismatches)
+        return rig, key
     raise PipelineError(f"unknown rig {rig_ref!r}: expected sim, tcp://HOST:PORT or replay:FILE")
 
 
@@ -113,7 +137,7 @@ def excitation(plan: AcquirePlan, ts_s: float, duty_limits: tuple[float, float])
 
 
 def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bool = False,
-                progress_factory=None) -> StageResult:
+                progress_factory=None, accept_mismatch: bool = False) -> StageResult:
     """Run (or find in the cache) one PRBS experiment at one stiffness."""
     from workbench.rig.loop import run_open_loop
 
@@ -131,7 +155,10 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
                 log.info("acquire %s: cache hit %s", label, hit)
                 return StageResult(STAGE, hit, True, label=label)
 
-    rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
+    expect = {"stiffness_n_per_m": float(stiffness_n_per_m), "ts_s": params.ts_s,
+              "prbs": dataclasses.asdict(plan.prbs), "rig_params": params.to_dict()}
+    rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise, expect=expect,
+                            accept_mismatch=accept_mismatch)
     key_params |= rig_key
     duty = excitation(plan, params.ts_s, (params.duty_min, params.duty_max))
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
@@ -165,6 +192,8 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
         "wall_time_s": wall_s,
         "environment": environment(),
     }
+    if rig_key.get("replay_mismatch"):
+        manifest["replay_mismatch"] = list(rig_key["replay_mismatch"])
     with store.draft(STAGE, key_params, [], code_version(STAGE)) as d:
         session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
         with d.recording("recording", session=session, manifest=manifest) as mc:
@@ -175,12 +204,16 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
         if status != "complete":
             d.status = status
             d.reason = reason
+        elif rig_key.get("replay_mismatch"):
+            d.reason = "replay mismatch accepted: " + "; ".join(rig_key["replay_mismatch"])
     log.info("acquire %s: %s %s", label, d.id, status)
     return StageResult(STAGE, d.id, False, status, reason, label)
 
 
-def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None) -> list[StageResult]:
-    """All experiments of a plan, one version each."""
-    return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory)
+def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None,
+            accept_mismatch: bool = False) -> list[StageResult]:
+    """All experiments of a plan, one version each (``accept_mismatch``: see :func:`open_rig`)."""
+    return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory,
+                        accept_mismatch=accept_mismatch)
             for k in plan.stiffnesses_n_per_m]
 

@@ -38,6 +38,7 @@ import math
 import os
 import queue
 import secrets
+import select
 import socket
 import struct
 import threading
@@ -671,14 +672,16 @@ class _Connection:
 
     # --- plumbing -------------------------------------------------------------------------------
     def alive(self) -> bool:
-        """False once the peer has hung up (peeks at the socket without consuming data)."""
+        """False once the peer has hung up (peeks at the socket without consuming data or waiting)."""
         try:
-            data = self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
-        except BlockingIOError:
+            readable, _, _ = select.select([self.sock], [], [], 0)
+            if not readable:
+                return True
+            return bool(self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT))
+        except (BlockingIOError, TimeoutError):
             return True
-        except OSError:
+        except (OSError, ValueError):
             return False
-        return bool(data)
 
     def _recv(self, timeout_s: float) -> dict[str, Any] | None:
         """Wait up to ``timeout_s`` in short slices (honouring the server's stop); type-checked."""
@@ -738,18 +741,22 @@ class _Connection:
             self._release()
 
     def _release(self) -> None:
-        if self.controlling and self.k >= 0 and self.safe is None:
-            # the session ended mid-experiment (lost client, refused frame, server stop): safe state
-            self._go_safe("connection_lost", f"the session ended without close: {self.lost or 'refused'}")
-        if self.rig is not None:
-            try:
-                self.rig.close()
-            except Exception:
-                logger.exception("closing the rig of client %s failed", self.peer)
-            self.rig = None
-        if self.controlling:
-            self.controlling = False
-            self.server.release_control(self)
+        try:
+            if self.controlling and self.k >= 0 and self.safe is None:
+                # the session ended mid-experiment (lost client, refused frame, server stop): safe state
+                self._go_safe("connection_lost", f"the session ended without close: {self.lost or 'refused'}")
+        except Exception:
+            logger.exception("safe stop of client %s's rig failed", self.peer)
+        finally:
+            if self.rig is not None:
+                try:
+                    self.rig.close()
+                except Exception:
+                    logger.exception("closing the rig of client %s failed", self.peer)
+                self.rig = None
+            if self.controlling:
+                self.controlling = False
+                self.server.release_control(self)
         self.server.record("/rig_server/connections", {"peer": self.peer, "role": self.role, "event": "closed",
                                                        "reason": "", "detail": ""})
 
@@ -844,8 +851,8 @@ class _Connection:
 
     def _readable(self) -> bool:
         try:
-            return bool(self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT))
-        except (BlockingIOError, OSError):
+            return bool(select.select([self.sock], [], [], 0)[0])
+        except (OSError, ValueError):
             return False
 
     # --- the controlling session ---------------------------------------------------------------
@@ -874,7 +881,7 @@ class _Connection:
         except SafetyAbort as abort:
             self._stopped(abort)
             return
-        except (RigError, ValueError) as exc:
+        except Exception as exc:
             self._refuse("rig_error", f"start({preload}) failed: {exc}")
         self.k = 0
         extra: dict[str, Any] = {}
@@ -901,7 +908,7 @@ class _Connection:
         except SafetyAbort as abort:
             self._stopped(abort)
             return
-        except (RigError, ValueError) as exc:
+        except Exception as exc:  # RigError, or a rig's own failure (OSError, a bug): the safe state
             self._go_safe("rig_error", f"step({duty}) failed: {exc}")
             self._refuse("rig_error", f"step({duty}) failed: {exc}")
         self.k = sample.k
@@ -947,7 +954,7 @@ class _Connection:
         assert self.act is not None
         try:
             sample = self.act.step(0.0)
-        except (RigError, ValueError) as exc:
+        except Exception as exc:  # the rig may be broken; the stop still stands
             logger.error("safe stop: the rig refused a ramp step: %s", exc)
             self._event("safe_stop_failed", str(exc), self.k + 1)
             self.act.applied = 0.0

@@ -17,6 +17,13 @@ recorded:
 ``ts_s`` is the recording's uniform sample period (``RigParamError`` if ``t_s`` is not uniform in
 the rows that are consecutive in ``k``); ``rig_id`` is ``replay-`` + a digest of the data unless
 one is given.
+
+**Metadata check.** A replay answers only the experiment that was recorded, so a caller that
+knows what it asks for passes ``expect`` (and the recording's ``metadata``): the keys of
+:data:`CHECKED_METADATA` — stiffness, sample period, PRBS plan, rig parameters — are compared
+(:func:`metadata_mismatches`); any difference, or metadata that was not recorded, is refused with
+``RigError(reason="replay_mismatch")`` naming each one, unless ``accept_mismatch=True``: then the
+rig is usable and :attr:`ReplayRig.mismatches` lists them (for the caller's manifest).
 """
 
 from __future__ import annotations
@@ -25,12 +32,55 @@ import hashlib
 import logging
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from workbench.rig.base import Recording, RigError, RigParamError, Sample
 
 logger = logging.getLogger(__name__)
+
+#: What a replay's metadata must agree on with the experiment asked for.
+CHECKED_METADATA = ("stiffness_n_per_m", "ts_s", "prbs", "rig_params")
+
+
+def _differences(name: str, recorded: Any, expected: Any, out: list[str], rel_tol: float) -> None:
+    if isinstance(expected, Mapping):
+        if not isinstance(recorded, Mapping):
+            out.append(f"{name}: recorded {recorded!r}, expected {dict(expected)!r}")
+            return
+        for key in sorted(set(recorded) | set(expected), key=str):
+            if key not in recorded:
+                out.append(f"{name}.{key}: not recorded, expected {expected[key]!r}")
+            elif key not in expected:
+                out.append(f"{name}.{key}: recorded {recorded[key]!r}, not asked for")
+            else:
+                _differences(f"{name}.{key}", recorded[key], expected[key], out, rel_tol)
+        return
+    numbers = (int, float, np.integer, np.floating)
+    if (isinstance(recorded, numbers) and isinstance(expected, numbers)
+            and not isinstance(recorded, bool) and not isinstance(expected, bool)):
+        if not math.isclose(float(recorded), float(expected), rel_tol=rel_tol, abs_tol=0.0):
+            out.append(f"{name}: recorded {recorded!r}, expected {expected!r}")
+    elif recorded != expected:
+        out.append(f"{name}: recorded {recorded!r}, expected {expected!r}")
+
+
+def metadata_mismatches(recorded: Mapping[str, Any] | None, expected: Mapping[str, Any], *,
+                        rel_tol: float = 1e-9) -> list[str]:
+    """One line per difference between a recording's metadata and the experiment asked for.
+
+    Only the keys of ``expected`` are compared (normally :data:`CHECKED_METADATA`); nested
+    mappings (PRBS plan, rig parameters) are compared field by field, numbers within ``rel_tol``.
+    ``recorded`` None (nothing recorded) is one mismatch per expected key.
+    """
+    out: list[str] = []
+    for key in expected:
+        if recorded is None or key not in recorded:
+            out.append(f"{key}: not recorded, expected {expected[key]!r}")
+        else:
+            _differences(key, recorded[key], expected[key], out, rel_tol)
+    return out
 
 
 class ReplayRig:
@@ -52,11 +102,23 @@ class ReplayRig:
         Reported as ``equilibrium_duty`` for a bumpless closed loop; default the recorded duty of
         row 0 (by :class:`~workbench.rig.base.Sample`'s convention, the duty that held the rig at
         rest at the start).
+    metadata : mapping, optional
+        What the recording says about its experiment (keys of :data:`CHECKED_METADATA`).
+    expect : mapping, optional
+        What the caller's experiment is; checked against ``metadata`` (module doc).
+    accept_mismatch : bool
+        Use the replay despite mismatches (listed in :attr:`mismatches`).
+
+    Attributes
+    ----------
+    mismatches : tuple of str
+        The accepted metadata mismatches (empty when everything matched or nothing was checked).
     """
 
     def __init__(self, recording: Recording | Mapping[str, np.ndarray], *, strict: bool = True,
                  duty_tol: float = 1e-9, preload_tol_n: float = 25.0, rig_id: str | None = None,
-                 equilibrium_duty: float | None = None) -> None:
+                 equilibrium_duty: float | None = None, metadata: Mapping[str, Any] | None = None,
+                 expect: Mapping[str, Any] | None = None, accept_mismatch: bool = False) -> None:
         columns = recording.columns if isinstance(recording, Recording) else dict(recording)
         names = Sample.field_names()
         n = len(next(iter(columns.values()))) if columns else 0
@@ -106,6 +168,16 @@ class ReplayRig:
         self._equilibrium_duty = equilibrium_duty
         self._i = -1
         self._closed = False
+        self.metadata = dict(metadata) if metadata is not None else None
+        self.mismatches: tuple[str, ...] = ()
+        if expect is not None:
+            found = metadata_mismatches(metadata, expect)
+            if found and not accept_mismatch:
+                raise RigError("the replay does not record the experiment asked for: " + "; ".join(found)
+                               + " (accept_mismatch to use it anyway)", reason="replay_mismatch")
+            if found:
+                logger.warning("replay used despite metadata mismatches: %s", "; ".join(found))
+            self.mismatches = tuple(found)
 
     @property
     def ts_s(self) -> float:
