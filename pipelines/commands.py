@@ -344,7 +344,14 @@ def rig_serve(
     from workbench.pipelines.errors import PipelineError
     from workbench.rig import RigParams
     from workbench.rig.base import RigParamError
-    from workbench.rig.net import RigServer, ServerConfig, format_url, is_loopback, load_token, rig_side_limits
+    from workbench.rig.net import (
+        RigServer,
+        ServerConfig,
+        format_url,
+        is_loopback,
+        load_token,
+        rig_side_limits,
+    )
 
     params = RigParams() if rig_params is None else RigParams.from_toml(rig_params)
     try:
