@@ -100,3 +100,77 @@ def test_rig_id_is_a_digest_of_the_data(recording):
 def test_equilibrium_duty_comes_from_row_zero(recording):
     assert ReplayRig(recording).equilibrium_duty == recording["duty"][0] == pytest.approx(PRELOAD / 11310.0)
     assert ReplayRig(recording, equilibrium_duty=0.3).equilibrium_duty == 0.3
+
+
+# --- metadata check --------------------------------------------------------------------------------
+
+META = {"stiffness_n_per_m": 50000.0, "ts_s": 0.01,
+        "prbs": {"n_bits": 8, "amplitude": 0.5, "bit_period_s": 0.3, "n_periods": 3, "offset": 0.45},
+        "rig_params": {"stiffness_n_per_m": 50000.0, "ts_s": 0.01, "stroke_m": 0.3}}
+
+
+def test_metadata_that_matches_is_accepted(recording):
+    rig = ReplayRig(recording, metadata=META, expect=META)
+    assert rig.mismatches == ()
+
+
+def test_a_replay_of_another_stiffness_is_refused_by_name(recording):
+    asked = {**META, "stiffness_n_per_m": 75000.0,
+             "rig_params": {**META["rig_params"], "stiffness_n_per_m": 75000.0}}
+    with pytest.raises(RigError) as info:
+        ReplayRig(recording, metadata=META, expect=asked)
+    assert info.value.reason == "replay_mismatch"
+    assert "stiffness_n_per_m: recorded 50000.0, expected 75000.0" in str(info.value)
+    assert "rig_params.stiffness_n_per_m" in str(info.value)
+
+
+@pytest.mark.parametrize("change, named", [
+    ({"ts_s": 0.005}, "ts_s"),
+    ({"prbs": {**META["prbs"], "n_bits": 9}}, "prbs.n_bits"),
+    ({"rig_params": {**META["rig_params"], "stroke_m": 0.4}}, "rig_params.stroke_m"),
+])
+def test_each_checked_field_is_named(recording, change, named):
+    with pytest.raises(RigError) as info:
+        ReplayRig(recording, metadata=META, expect={**META, **change})
+    assert named in str(info.value)
+
+
+def test_accept_mismatch_keeps_the_mismatch(recording):
+    rig = ReplayRig(recording, metadata=META, expect={**META, "stiffness_n_per_m": 75000.0},
+                    accept_mismatch=True)
+    assert rig.mismatches == ("stiffness_n_per_m: recorded 50000.0, expected 75000.0",)
+    again = run_open_loop(rig, DUTY, preload_n=PRELOAD)
+    np.testing.assert_array_equal(again["force_n"], recording["force_n"])
+
+
+def test_no_recorded_metadata_cannot_be_checked(recording):
+    with pytest.raises(RigError) as info:
+        ReplayRig(recording, expect=META)
+    assert "not recorded" in str(info.value)
+    assert ReplayRig(recording).mismatches == ()  # nothing asked, nothing checked
+
+
+def test_acquire_refuses_a_replay_of_another_stiffness_and_names_an_accepted_one(tmp_path):
+    from typer.testing import CliRunner
+
+    from workbench.datasets import Store
+    from workbench.pipelines.cli import app
+
+    runner = CliRunner(env={"COLUMNS": "250"})
+    short = ["--prbs-bits", "5", "--prbs-periods", "2"]
+    res = runner.invoke(app, ["--store", str(tmp_path), "-q", "acquire", *short, "-k", "50000"])
+    assert res.exit_code == 0, res.output
+    store = Store(tmp_path)
+    path = store.artefact_path(res.stdout.split()[0], "recording.mcap")
+    bad = runner.invoke(app, ["--store", str(tmp_path), "-q", "acquire", *short, "-k", "75000",
+                              "--rig", f"replay:{path}"])
+    assert bad.exit_code == 1
+    assert "stiffness_n_per_m: recorded 50000.0, expected 75000.0" in bad.output
+    ok = runner.invoke(app, ["--store", str(tmp_path), "-q", "acquire", *short, "-k", "75000",
+                             "--rig", f"replay:{path}", "--accept-mismatch"])
+    assert ok.exit_code == 0, ok.output
+    vid = ok.stdout.split()[0]
+    v = store.load(vid)
+    assert any("stiffness_n_per_m" in m for m in v.manifest["replay_mismatch"])
+    shown = runner.invoke(app, ["--store", str(tmp_path), "show", vid])
+    assert "replay mismatch accepted" in shown.output and "stiffness_n_per_m" in shown.output
