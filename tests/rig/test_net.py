@@ -355,7 +355,7 @@ class SometimesSlowP:
 
 
 def test_realtime_server_holds_and_counts_late_commands():
-    with ServerThread(TrackingFactory(), pace="realtime", idle_timeout_s=5.0) as srv:
+    with ServerThread(TrackingFactory(), pace="realtime", idle_timeout_s=5.0, watchdog_s=0.5) as srv:
         rig = NetworkRig(srv.url, timeout_s=5.0)
         assert rig.paced
         rec = run_closed_loop(rig, SometimesSlowP(every=10), np.full(40, PRELOAD + 200.0), preload_n=PRELOAD,
@@ -373,7 +373,7 @@ def test_realtime_server_holds_and_counts_late_commands():
 
 
 def test_realtime_server_holds_the_equilibrium_duty_before_the_first_command():
-    with ServerThread(TrackingFactory(), pace="realtime", idle_timeout_s=5.0) as srv:
+    with ServerThread(TrackingFactory(), pace="realtime", idle_timeout_s=5.0, watchdog_s=0.5) as srv:
         with NetworkRig(srv.url, timeout_s=5.0) as rig:
             s0 = rig.start(PRELOAD)
             time.sleep(0.035)  # miss the first periods
