@@ -121,33 +121,38 @@ def _parse_int(text: str) -> int:
     return int(text)
 
 
-def _parse_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"number {text[:40]!r} overflows a float64")
-    return value
-
-
 def _no_constant(text: str) -> NoReturn:
     raise ValueError(f"{text} is not JSON")
 
 
 def _object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {key[:40]!r}")
-        out[key] = value
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise ValueError(f"duplicate key {key[:40]!r}")
+            seen.add(key)
     return out
 
 
-def _depth(value: Any, limit: int) -> bool:
-    """True if ``value`` nests at most ``limit`` containers deep."""
-    if isinstance(value, dict):
-        return limit > 0 and all(_depth(v, limit - 1) for v in value.values())
-    if isinstance(value, list):
-        return limit > 0 and all(_depth(v, limit - 1) for v in value)
-    return True
+def _check_values(value: Any, limit: int) -> str | None:
+    """Why ``value`` is refused (nesting deeper than ``limit``, a non-finite number), or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else "a number that overflows a float64"
+    if isinstance(value, dict | list):
+        if limit <= 0:
+            return f"nesting deeper than {MAX_DEPTH} levels"
+        for v in value.values() if isinstance(value, dict) else value:
+            if isinstance(v, float | dict | list):
+                why = _check_values(v, limit - 1)
+                if why is not None:
+                    return why
+    return None
+
+
+#: One decoder, built once (``json.loads`` with hooks builds a new one per call).
+_DECODER = json.JSONDecoder(parse_int=_parse_int, parse_constant=_no_constant, object_pairs_hook=_object)
 
 
 def decode_payload(payload: bytes) -> dict[str, Any]:
@@ -158,16 +163,16 @@ def decode_payload(payload: bytes) -> dict[str, Any]:
     :data:`MAX_DEPTH`, anything but an object with a string ``type``.
     """
     try:
-        message = json.loads(payload.decode("utf-8"), parse_int=_parse_int, parse_float=_parse_float,
-                             parse_constant=_no_constant, object_pairs_hook=_object)
+        message = _DECODER.decode(payload.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
         raise _bad_frame(f"garbage frame ({len(payload)} bytes, not strict JSON: {str(exc)[:200]})") from None
     except RecursionError:
         raise _bad_frame(f"garbage frame ({len(payload)} bytes, nested too deeply)") from None
     if not isinstance(message, dict) or not isinstance(message.get("type"), str):
         raise _bad_frame("frame is not a JSON object with a string 'type'")
-    if not _depth(message, MAX_DEPTH):
-        raise _bad_frame(f"frame nests deeper than {MAX_DEPTH} levels")
+    why = _check_values(message, MAX_DEPTH)
+    if why is not None:
+        raise _bad_frame(f"frame with {why}")
     return message
 
 
