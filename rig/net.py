@@ -693,6 +693,7 @@ class _Connection:
         deadline = time.monotonic() + timeout_s
         while True:
             if self.stop.is_set():
+                self.lost = "the server is stopping"
                 raise _ClientGone("server stopping")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -704,6 +705,7 @@ class _Connection:
 
     def _refuse(self, reason: str, message: str) -> NoReturn:
         logger.warning("client %s: %s: %s", self.peer, reason, message)
+        self.lost = f"{reason}: {message}"
         self.server.record("/rig_server/connections", {"peer": self.peer, "role": self.role, "event": "refused",
                                                        "reason": reason, "detail": message})
         try:
@@ -749,7 +751,7 @@ class _Connection:
         try:
             if self.controlling and self.k >= 0 and self.safe is None:
                 # the session ended mid-experiment (lost client, refused frame, server stop): safe state
-                self._go_safe("connection_lost", f"the session ended without close: {self.lost or 'refused'}")
+                self._go_safe("connection_lost", f"the session ended without close: {self.lost or 'unknown'}")
         except Exception:
             logger.exception("safe stop of client %s's rig failed", self.peer)
         finally:

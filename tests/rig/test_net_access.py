@@ -151,9 +151,9 @@ def test_token_from_environment_is_used_by_the_client(remote_server, monkeypatch
     _serves_a_correct_client(remote_server.url)
 
 
-def _serve_cli(*args: str, env_extra: dict | None = None) -> subprocess.CompletedProcess:
-    env = {**os.environ, "COLUMNS": "250", **(env_extra or {})}
-    env.pop(TOKEN_ENV, None) if not env_extra or TOKEN_ENV not in env_extra else None
+def _serve_cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "COLUMNS": "250"}
+    env.pop(TOKEN_ENV, None)
     return subprocess.run([sys.executable, "-m", "workbench.pipelines", "rig", "serve", "--port", "0",
                            "--max-connections", "0", *args], capture_output=True, text=True, timeout=120, env=env)
 
