@@ -60,9 +60,19 @@ def _replay_source(ref: str):
     path = Path(ref)
     if not path.exists():
         raise PipelineError(f"replay: {path} does not exist")
-    df = read_table(path) if path.suffix == ".parquet" else mcap_table(read_mcap(path))
+    metadata = None
+    if path.suffix == ".parquet":
+        df = read_table(path)
+    else:
+        data = read_mcap(path)
+        df = mcap_table(data)
+        manifest = data.manifest or {}
+        experiment = manifest.get("experiment") or {}
+        metadata = {"stiffness_n_per_m": experiment.get("stiffness_n_per_m"), "ts_s": manifest.get("ts_s"),
+                    "prbs": experiment.get("prbs"), "rig_params": manifest.get("rig_params")}
+        metadata = {k: v for k, v in metadata.items() if v is not None}
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return df, digest
+    return df, digest, metadata
 
 
 def parse_rig_ref(rig_ref: str) -> tuple[str, str]:
@@ -89,8 +99,13 @@ def parse_rig_ref(rig_ref: str) -> tuple[str, str]:
     raise PipelineError(f"unknown rig {rig_ref!r}: expected sim, tcp://HOST:PORT or replay:FILE")
 
 
-def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tuple[Rig, dict]:
-    """Open the rig named by ``rig_ref``; returns the rig and what identifies it for the cache."""
+def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool, expect: dict | None = None,
+             accept_mismatch: bool = False) -> tuple[Rig, dict]:
+    """Open the rig named by ``rig_ref``; returns the rig and what identifies it for the cache.
+
+    A replay is checked against ``expect`` (stiffness, Ts, PRBS plan, rig parameters of the
+    experiment asked for): a mismatch is refused unless ``accept_mismatch``.
+    """
     if rig_ref == "sim":
         from workbench.rig import SimulatedRig
 
@@ -104,10 +119,19 @@ def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool) -> tupl
         return rig, {"rig": rig_ref, "acquired_at_ns": time.time_ns()}
     if rig_ref.startswith("replay:"):
         from workbench.pipelines.io.rigio import table_to_recording
+        from workbench.rig.base import RigError
         from workbench.rig.replay import ReplayRig
 
-        df, digest = _replay_source(rig_ref.removeprefix("replay:"))
-        return ReplayRig(table_to_recording(df)), {"rig": "replay", "replay_sha256": digest}
+        df, digest, metadata = _replay_source(rig_ref.removeprefix("replay:"))
+        try:
+            rig = ReplayRig(table_to_recording(df), metadata=metadata, expect=expect,
+                            accept_mismatch=accept_mismatch)
+        except RigError as exc:
+            raise PipelineError(f"replay: {exc}") from None
+        key = {"rig": "replay", "replay_sha256": digest}
+        if rig.mismatches:
+            key["replay_mismatch"] = list(rig.mismatches)
+        return rig, key
     raise PipelineError(f"unknown rig {rig_ref!r}: expected sim, tcp://HOST:PORT or replay:FILE")
 
 
@@ -153,7 +177,7 @@ STAGE_DEF = Stage(STAGE, __name__)
 
 
 def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bool = False,
-                progress_factory=None) -> StageResult:
+                progress_factory=None, accept_mismatch: bool = False) -> StageResult:
     """Run (or find in the cache) one PRBS experiment at one stiffness.
 
     Only the simulated rig is a cache hit (same parameters, seed and code give the same samples);
@@ -170,20 +194,24 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
                        lambda: _compute(plan, params, key_params, label, progress_factory),
                        force=force, label=label)
     # the rig's identity (a replay's digest, the acquisition time) is part of the key: open it first
-    rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
+    expect = {"stiffness_n_per_m": float(stiffness_n_per_m), "ts_s": params.ts_s,
+              "prbs": dataclasses.asdict(plan.prbs), "rig_params": params.to_dict()}
+    rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise, expect=expect,
+                            accept_mismatch=accept_mismatch)
     key_params |= rig_key
     return execute(store, STAGE_DEF, key_params, [],
-                   lambda: _compute(plan, params, key_params, label, progress_factory, rig=rig),
+                   lambda: _compute(plan, params, key_params, label, progress_factory, rig=rig, rig_key=rig_key),
                    force=force, cacheable=False, label=label)
 
 
 def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str, progress_factory,
-             rig: Rig | None = None) -> Artefacts:
+             rig: Rig | None = None, rig_key: dict | None = None) -> Artefacts:
     from workbench.pipelines.io.rigio import recording_table, units_of, write_recording
     from workbench.rig.loop import run_open_loop
 
     if rig is None:
-        rig, _ = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
+        rig, rig_key = open_rig(plan.rig, params, seed=plan.seed, noise=plan.noise)
+    rig_key = rig_key or {}
     duty = excitation(plan, params.ts_s, (params.duty_min, params.duty_max))
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
     t_wall = time.perf_counter()
@@ -216,6 +244,10 @@ def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str,
         "wall_time_s": wall_s,
         "environment": environment(),
     }
+    if rig_key.get("replay_mismatch"):
+        manifest["replay_mismatch"] = list(rig_key["replay_mismatch"])
+        if status == "complete":
+            reason = "replay mismatch accepted: " + "; ".join(rig_key["replay_mismatch"])
     session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
 
     def write(d) -> None:
@@ -223,17 +255,15 @@ def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str,
             write_recording(mc, rec)
 
     art = Artefacts(writers=[write], manifest=manifest, status=status, reason=reason, label=label)
-    table = recording_table(rec, extra={"stiffness_n_per_m": float(stiffness_of(key_params))})
+    table = recording_table(rec, extra={"stiffness_n_per_m": float(key_params["stiffness_n_per_m"])})
     art.table("samples", table, units=units_of(table.columns) | {"stiffness_n_per_m": "N/m"})
     return art
 
 
-def stiffness_of(key_params: dict) -> float:
-    return float(key_params["stiffness_n_per_m"])
-
-
-def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None) -> list[StageResult]:
-    """All experiments of a plan, one version each."""
-    return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory)
+def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None,
+            accept_mismatch: bool = False) -> list[StageResult]:
+    """All experiments of a plan, one version each (``accept_mismatch``: see :func:`open_rig`)."""
+    return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory,
+                        accept_mismatch=accept_mismatch)
             for k in plan.stiffnesses_n_per_m]
 

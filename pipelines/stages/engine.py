@@ -155,6 +155,7 @@ def execute(store: Any, stage: Stage, params: Mapping[str, Any], inputs: Sequenc
             d.manifest["environment"] = environment()
         if art.status != "complete":
             d.status = art.status
+        if art.reason:
             d.reason = art.reason
     log.info("%s %s: %s %s", stage.name, art.label or label, d.id, art.status)
     return StageResult(stage.name, d.id, False, art.status, art.reason, art.label or label)
