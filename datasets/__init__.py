@@ -17,7 +17,7 @@ from workbench.datasets.errors import (
     UnknownIdError,
 )
 from workbench.datasets.keys import cache_key, canonical_json, make_version_id
-from workbench.datasets.mcap_io import McapData, McapRecorder, read_mcap
+from workbench.datasets.mcap_io import McapData, McapRecorder, McapRecording, open_mcap, read_mcap
 from workbench.datasets.parquet_io import read_table, write_table
 from workbench.datasets.store import SCHEMA_VERSION, Draft, GcReport, Store, VerifyReport, Version
 
@@ -30,6 +30,7 @@ __all__ = [
     "InvalidNameError",
     "McapData",
     "McapRecorder",
+    "McapRecording",
     "ParamsError",
     "PublishError",
     "SchemaVersionError",
@@ -42,6 +43,7 @@ __all__ = [
     "cache_key",
     "canonical_json",
     "make_version_id",
+    "open_mcap",
     "read_mcap",
     "read_table",
     "write_table",

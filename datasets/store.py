@@ -51,7 +51,7 @@ from workbench.datasets.errors import (
     UnknownArtefactError,
     UnknownIdError,
 )
-from workbench.datasets.mcap_io import McapData, McapRecorder, read_mcap
+from workbench.datasets.mcap_io import McapData, McapRecorder, McapRecording, open_mcap, read_mcap
 from workbench.datasets.parquet_io import read_table, write_table
 
 log = logging.getLogger(__name__)
@@ -210,8 +210,9 @@ class Version:
     """A published version, as :meth:`Store.load` returns it.
 
     ``info``: the catalog row (dict); ``manifest``: ``manifest.json``; ``files``: artefact name →
-    path of the immutable object; ``tables`` (``*.parquet``), ``recordings`` (``*.mcap``, each a dict
-    topic → DataFrame) and ``json`` (``*.json`` other than the manifest) are keyed by the name without
+    path of the immutable object; ``tables`` (``*.parquet``), ``recordings`` (``*.mcap``, each a lazy
+    :class:`~workbench.datasets.mcap_io.McapRecording`: topic → DataFrame, decoded per channel) and
+    ``json`` (``*.json`` other than the manifest) are keyed by the name without
     its suffix and load on first access, re-hashing the object first when ``verify`` was asked.
     """
 
@@ -233,7 +234,7 @@ class Version:
         self._json = by_suffix(".json")
         self.tables = _Lazy(list(self._tables), lambda k: read_table(self._checked(self._tables[k]),
                                                                      label=self._label(self._tables[k])))
-        self.recordings = _Lazy(list(self._recordings), lambda k: self.mcap(k).channels)
+        self.recordings = _Lazy(list(self._recordings), self._recording)
         self.json = _Lazy(list(self._json), lambda k: self._read_json(self._json[k]))
         self.manifest: dict[str, Any] = self._read_json(MANIFEST_NAME) if MANIFEST_NAME in self.artefacts else {}
 
@@ -257,6 +258,11 @@ class Version:
             return json.loads(path.read_text(encoding="utf-8"))
         except (ValueError, UnicodeDecodeError) as exc:
             raise FormatError(self._label(name), f"not valid JSON: {exc}") from exc
+
+    def _recording(self, key: str) -> McapRecording:
+        """Recording ``key`` opened and checked; its channels decode one at a time, on access."""
+        full = self._recordings[key]
+        return open_mcap(self._checked(full), label=self._label(full))
 
     def mcap(self, name: str) -> McapData:
         """Everything in recording ``name`` (``name`` with or without ``.mcap``): channels, session, …"""

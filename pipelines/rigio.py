@@ -44,31 +44,47 @@ def recording_table(rec: Recording, *, t0_ns: int = 0, extra: dict[str, Any] | N
     return pd.DataFrame(cols)
 
 
-def write_recording(writer, rec: Recording, *, t0_ns: int = 0, prefix: str = "",
-                    progress=None) -> int:
-    """Write a recording's channels to an open MCAP recorder; returns the message count.
+#: The message type (MCAP schema name) of each topic: channels of one type share one schema.
+MESSAGE_TYPES = {
+    "/rig/command/duty": "workbench_msgs/msg/DutyCommand",
+    "/rig/load_cell/force": "workbench_msgs/msg/Force",
+    "/rig/actuator/state": "workbench_msgs/msg/ActuatorState",
+    "/rig/controller/state": "workbench_msgs/msg/ControllerState",
+    "/rig/events": "workbench_msgs/msg/Event",
+}
 
+
+def write_recording(writer, rec: Recording, *, t0_ns: int = 0, prefix: str = "", rig_id: str = "",
+                    progress=None) -> int:
+    """Write a recording's channels to an open MCAP recorder, a channel at a time; returns the message count.
+
+    ``t0_ns``: the acquisition clock (epoch ns) at sample 0, so the MCAP log times are absolute.
     ``prefix`` namespaces the topics (``/qft/30kN/rig/load_cell/force``) when one file holds
-    several runs.
+    several runs; ``rig_id`` goes into every channel's metadata, with the units. Adds a Foxglove
+    plot tab (force and set-point, duty) for the run.
     """
     t_ns = t_ns_of(rec["t_s"], t0_ns)
-    present = {topic: [c for c in cols if c in rec.columns] for topic, cols in TOPICS.items()}
-    present = {t: c for t, c in present.items() if c}
-    arrays = {c: np.asarray(rec[c], dtype=float) for cols in present.values() for c in cols}
-    n = 0
     total = len(t_ns)
-    for i in range(total):
-        for topic, cols in present.items():
-            writer.write(prefix + topic, int(t_ns[i]), {c: float(arrays[c][i]) for c in cols})
-            n += 1
-        if progress is not None and i % 2000 == 0:
-            progress(i, total)
+    n = 0
+    meta = {"rig_id": str(rig_id)}
+    for topic, cols in TOPICS.items():
+        present = [c for c in cols if c in rec.columns]
+        if present:
+            n += writer.write_columns(prefix + topic, t_ns, {c: np.asarray(rec[c], dtype=float) for c in present},
+                                      message_type=MESSAGE_TYPES[topic], units=units_of(present), metadata=meta)
     for ev in rec.events:
         k = int(ev.get("k", 0))
         t = int(t_ns[min(k, total - 1)]) if total else t0_ns
         writer.write(prefix + "/rig/events", t, {"kind": str(ev.get("kind", "")),
-                                                  "detail": str(ev.get("detail", "")), "k": k})
+                                                  "detail": str(ev.get("detail", "")), "k": k},
+                     message_type=MESSAGE_TYPES["/rig/events"])
         n += 1
+    force = [prefix + "/rig/load_cell/force.force_n"]
+    if "setpoint_n" in rec.columns:
+        force.append(prefix + "/rig/controller/state.setpoint_n")
+    writer.add_plot(prefix.strip("/") or "rig", [force, [prefix + "/rig/command/duty.duty"]])
+    if progress is not None:
+        progress(total, total)
     return n
 
 

@@ -136,6 +136,7 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
     duty = excitation(plan, params.ts_s, (params.duty_min, params.duty_max))
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
     t_wall = time.perf_counter()
+    start_ns = time.time_ns()  # the acquisition clock at sample 0: the recording's absolute log times
     try:
         with (progress_factory or no_progress)(f"acquire {label}") as progress:
             rec = run_open_loop(rig, duty, preload_n=plan.preload_n, supervisor_limits=safety_limits(params),
@@ -167,8 +168,8 @@ def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bo
     }
     with store.draft(STAGE, key_params, [], code_version(STAGE)) as d:
         session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
-        with d.recording("recording", session=session, manifest=manifest) as mc:
-            write_recording(mc, rec)
+        with d.recording("recording", session=session, manifest=manifest, start_ns=start_ns) as mc:
+            write_recording(mc, rec, t0_ns=start_ns, rig_id=rig.rig_id)
         table = recording_table(rec, extra={"stiffness_n_per_m": float(stiffness_n_per_m)})
         d.write_table("samples", table, units=units_of(table.columns) | {"stiffness_n_per_m": "N/m"})
         d.manifest.update(manifest)

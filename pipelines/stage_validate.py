@@ -171,13 +171,14 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
                 runs[sc.name] = {}
                 for name, make in factories.items():
                     rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
+                    start_ns = time.time_ns()  # this run's wall-clock start: absolute log times
                     with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
                         rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
                                               supervisor=scenario_limits(sc, rig_params), progress=cb)
                     rig.close()
                     done += 1
                     runs[sc.name][name] = rec
-                    write_recording(mc, rec, prefix=f"/{sc.name}/{name}")
+                    write_recording(mc, rec, prefix=f"/{sc.name}/{name}", t0_ns=start_ns, rig_id=rig.rig_id)
                     if rec.aborted:
                         aborted.append(f"{sc.name}/{name}: {rec.aborted}")
                         events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)

@@ -3,6 +3,7 @@
 import io
 import json
 import shutil
+import struct
 import subprocess
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
-from workbench.datasets import FormatError, McapRecorder, StoreError, read_mcap
+from workbench.datasets import FormatError, McapRecorder, StoreError, mcap_io, open_mcap, read_mcap
 
 JS_DIR = Path(__file__).resolve().parents[1] / "js"
 TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=6)
@@ -51,7 +52,7 @@ def _expected(messages):
 def test_round_trip_is_the_identity(tmp_path_factory, messages):
     path = tmp_path_factory.mktemp("mcap") / "r.mcap"
     with McapRecorder(path, session={"rig": "sim", "seed": 7}, manifest={"id": "acq-x"},
-                      flush_interval_ns=10**9) as rec:
+                      flush_interval_ns=10**9, start_ns=1_700_000_000 * 10**9) as rec:
         for topic, t_ns, body in messages:
             rec.write(topic, t_ns, body)
     data = read_mcap(path)
@@ -59,7 +60,7 @@ def test_round_trip_is_the_identity(tmp_path_factory, messages):
     assert sorted(data.channels) == sorted(expected)
     for topic, df in expected.items():
         pd.testing.assert_frame_equal(data.channels[topic], df, check_dtype=True)
-    assert data.session == {"rig": "sim", "seed": "7"}
+    assert data.session == {"rig": "sim", "seed": "7", "start_ns": str(1_700_000_000 * 10**9)}
     assert data.manifest == {"id": "acq-x"}
 
 
@@ -229,3 +230,187 @@ def test_independent_reader_agrees(tmp_path):
     run = subprocess.run([node, str(JS_DIR / "read_mcap.mjs"), str(bad)], capture_output=True, text=True,
                          timeout=120, cwd=JS_DIR)
     assert run.returncode == 1 and not json.loads(run.stdout)["ok"]
+
+
+# -- column channels (ros2msg / CDR, written in bulk) ------------------------------------------
+T0_NS = 1_765_000_000_000_000_000  # 2025-12-06, an acquisition clock
+
+
+def _columns_recording(path, n=3000, chunk_size=1024 * 1024, runs=("/a", "/b")):
+    t = T0_NS + np.arange(n, dtype=np.int64) * 1_000_000
+    rng = np.random.default_rng(3)
+    force = rng.normal(size=n) * 1e4
+    force[7] = np.nan
+    force[8] = np.inf
+    with McapRecorder(path, session={"rig": "sim"}, manifest={"id": "val-x"}, start_ns=T0_NS,
+                      chunk_size=chunk_size) as rec:
+        for run in runs:
+            rec.write_columns(run + "/rig/load_cell/force", t, {"force_n": force},
+                              message_type="workbench_msgs/msg/Force", units={"force_n": "N"},
+                              metadata={"rig_id": "sim-1"})
+            rec.write_columns(run + "/rig/actuator/state", t,
+                              {"pressure_a_pa": force * 10, "k": np.arange(n), "ok": force > 0,
+                               "f32": force.astype(np.float32)},
+                              message_type="workbench_msgs/msg/State")
+            rec.write(run + "/rig/events", int(t[5]), {"kind": "limit", "detail": "force", "k": 5},
+                      message_type="workbench_msgs/msg/Event")
+            rec.add_plot(run, [[run + "/rig/load_cell/force.force_n"]])
+    return path, t, force
+
+
+def test_columns_round_trip_bit_for_bit(tmp_path):
+    path, t, force = _columns_recording(tmp_path / "c.mcap", chunk_size=4096)
+    rec = open_mcap(path)
+    df = rec["/a/rig/load_cell/force"]
+    assert list(df.columns) == ["t_ns", "force_n"] and df["t_ns"].dtype == np.int64
+    assert np.array_equal(df["t_ns"].to_numpy(), t)
+    assert np.array_equal(df["force_n"].to_numpy(), force, equal_nan=True)  # NaN and inf travel as they are
+    st_ = rec["/b/rig/actuator/state"]
+    assert st_.dtypes.to_dict() == {"t_ns": np.int64, "pressure_a_pa": np.float64, "k": np.int64,
+                                    "ok": np.bool_, "f32": np.float32}
+    assert np.array_equal(st_["k"], np.arange(len(t))) and np.array_equal(st_["ok"], force > 0)
+    assert rec.n_chunks > 2 * 2 * 10  # 4 KiB chunks: a channel spans many
+    assert rec.message_counts["/a/rig/actuator/state"] == len(t)
+    assert rec["/a/rig/events"].to_dict("records") == [{"t_ns": int(t[5]), "kind": "limit", "detail": "force", "k": 5}]
+    full = read_mcap(path)
+    assert sorted(full.channels) == sorted(rec)
+    pd.testing.assert_frame_equal(full.channels["/a/rig/load_cell/force"], df)
+
+
+def test_columns_share_one_schema_per_type_and_carry_units_and_start(tmp_path):
+    path, t, _ = _columns_recording(tmp_path / "c.mcap", runs=("/a", "/b", "/c"))
+    rec = open_mcap(path)
+    with open(path, "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert len(summary.schemas) == 3 and len(summary.channels) == 9
+    assert {s.name for s in summary.schemas.values()} == {"workbench_msgs/msg/Force", "workbench_msgs/msg/State",
+                                                         "workbench_msgs/msg/Event"}
+    assert rec.units["/c/rig/load_cell/force"] == {"force_n": "N"}
+    assert rec.channel_metadata["/c/rig/load_cell/force"]["rig_id"] == "sim-1"
+    assert rec.start_ns == T0_NS and rec.session["start_ns"] == str(T0_NS)
+    assert summary.statistics.message_start_time == T0_NS  # Foxglove shows the acquisition date, not 1970
+    layout = rec.layout
+    tabs = layout["configById"][layout["layout"]]["tabs"]
+    assert [tab["title"] for tab in tabs] == ["/a", "/b", "/c"]
+    paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
+    assert paths == [f"{r}/rig/load_cell/force.force_n" for r in ("/a", "/b", "/c")]
+
+
+def test_messages_are_ros2_cdr_with_the_log_time_in_the_header(tmp_path):
+    path, t, force = _columns_recording(tmp_path / "c.mcap", n=10)
+    with open(path, "rb") as f:
+        schema, channel, message = next(m for m in make_reader(f, validate_crcs=True).iter_messages(
+            topics=["/a/rig/load_cell/force"]))
+    assert (schema.encoding, channel.message_encoding) == ("ros2msg", "cdr")
+    assert schema.data.decode().startswith("std_msgs/Header header\nfloat64 force_n\n")
+    sec, nanosec, frame_len = struct.unpack_from("<iII", message.data, 4)
+    assert message.data[:4] == b"\x00\x01\x00\x00" and frame_len == 1
+    assert sec * 10**9 + nanosec == message.log_time == message.publish_time == t[0]
+    assert struct.unpack_from("<d", message.data, 20)[0] == force[0]
+
+
+def test_reading_one_topic_decompresses_only_its_chunks(tmp_path, monkeypatch):
+    path, _, _ = _columns_recording(tmp_path / "c.mcap", n=20000)
+    rec = open_mcap(path)
+    sizes = []
+    real = mcap_io.zstandard.ZstdDecompressor
+
+    class Counting:
+        def decompress(self, data, max_output_size=0):
+            out = real().decompress(data, max_output_size=max_output_size)
+            sizes.append(len(out))
+            return out
+
+    monkeypatch.setattr(mcap_io.zstandard, "ZstdDecompressor", Counting)
+    df = rec["/b/rig/load_cell/force"]
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    cid = next(c.id for c in summary.channels.values() if c.topic == "/b/rig/load_cell/force")
+    own = [ci.uncompressed_size for ci in summary.chunk_indexes if cid in ci.message_index_offsets]
+    assert sorted(sizes) == sorted(own) and len(df) == 20000
+    assert sum(sizes) < sum(ci.uncompressed_size for ci in summary.chunk_indexes) / 4
+
+
+def test_old_json_recordings_still_read(tmp_path):
+    """A file as the earlier per-message writer made it (mcap.Writer, schemas inside mixed chunks)."""
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=2000, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+        w.start(profile="", library="workbench.datasets.mcap_io")
+        w.add_metadata("session", {"rig": "sim"})
+        w.add_attachment(0, 0, "manifest.json", "application/json", b'{"id": "old"}')
+        ids = {}
+        for topic in ("/rig/load_cell/force", "/rig/command/duty"):
+            sid = w.register_schema(topic, "jsonschema", json.dumps({"title": topic}).encode())
+            ids[topic] = w.register_channel(topic, "json", sid)
+        for i in range(500):
+            w.add_message(ids["/rig/load_cell/force"], i * 10**7, json.dumps(
+                {"timestamp": {"sec": 0, "nsec": i * 10**7}, "force_n": i * 0.5}).encode(), i * 10**7)
+            w.add_message(ids["/rig/command/duty"], i * 10**7, json.dumps(
+                {"timestamp": {"sec": 0, "nsec": i * 10**7}, "duty": None if i == 3 else 0.1}).encode(), i * 10**7)
+        w.finish()
+    rec = open_mcap(path)
+    assert rec.manifest == {"id": "old"} and rec.start_ns == 0 and rec.n_chunks > 5
+    force = rec["/rig/load_cell/force"]
+    assert list(force.columns) == ["t_ns", "force_n"]
+    assert np.array_equal(force["force_n"], np.arange(500) * 0.5)
+    duty = rec["/rig/command/duty"]["duty"]
+    assert duty.dtype == np.float64 and np.isnan(duty.iloc[3]) and duty.iloc[4] == 0.1
+
+
+@pytest.mark.parametrize("bad", ["decreasing", "2038", "name", "length", "dtype", "refields", "retype"])
+def test_write_columns_refuses_what_it_cannot_write(tmp_path, bad):
+    t = T0_NS + np.arange(5, dtype=np.int64)
+    with McapRecorder(tmp_path / "x.mcap") as rec:
+        rec.write_columns("/ok", t, {"v": np.zeros(5)}, message_type="m/msg/V")
+        with pytest.raises((ValueError, TypeError)):
+            if bad == "decreasing":
+                rec.write_columns("/x", t[::-1], {"v": np.zeros(5)})
+            elif bad == "2038":
+                rec.write_columns("/x", t + 2**31 * 10**9, {"v": np.zeros(5)})
+            elif bad == "name":
+                rec.write_columns("/x", t, {"Force N": np.zeros(5)})
+            elif bad == "length":
+                rec.write_columns("/x", t, {"v": np.zeros(4)})
+            elif bad == "dtype":
+                rec.write_columns("/x", t, {"v": np.array(["a"] * 5)})
+            elif bad == "refields":
+                rec.write_columns("/ok", t, {"w": np.zeros(5)})
+            else:
+                rec.write_columns("/y", t, {"w": np.zeros(5)}, message_type="m/msg/V")
+    assert list(open_mcap(tmp_path / "x.mcap")) == ["/ok"]
+
+
+@settings(derandomize=True, deadline=None, max_examples=40)
+@given(st.floats(0.0, 1.0, exclude_max=True), st.integers(0, 7))
+def test_any_flipped_bit_in_a_column_recording_is_caught(tmp_path_factory, where, bit):
+    path, _, _ = _columns_recording(tmp_path_factory.mktemp("flipc") / "recording.mcap", n=300, chunk_size=2048)
+    data = bytearray(path.read_bytes())
+    data[int(where * len(data))] ^= 1 << bit
+    path.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="recording.mcap"):
+        read_mcap(path)
+
+
+def test_independent_reader_decodes_column_recordings(tmp_path):
+    """Foxglove's reader and deserialiser: CRCs, values, absolute log times, one schema per type."""
+    node = shutil.which("node")
+    if node is None or not (JS_DIR / "node_modules" / "@foxglove" / "rosmsg2-serialization").is_dir():
+        pytest.skip(f"node or {JS_DIR}/node_modules is missing: run `npm ci --prefix {JS_DIR}`")
+    path, t, force = _columns_recording(tmp_path / "c.mcap", chunk_size=8192)
+    ours = read_mcap(path)
+    run = subprocess.run([node, str(JS_DIR / "read_mcap.mjs"), str(path)], capture_output=True, text=True,
+                         timeout=120, cwd=JS_DIR)
+    assert run.returncode == 0, run.stdout + run.stderr
+    theirs = json.loads(run.stdout)["indexed"]
+    assert theirs["messages_per_topic"] == ours.message_counts
+    assert theirs["log_times_absolute"] is True and theirs["first_log_time_ns"] == str(T0_NS)
+    assert theirs["schema_count"] == 3 and theirs["duplicate_schemas"] == 0
+    first = theirs["first_message"]["/a/rig/actuator/state"]
+    assert first["header"]["stamp"] == {"sec": T0_NS // 10**9, "nanosec": T0_NS % 10**9}
+    assert first["pressure_a_pa"] == force[0] * 10 and first["k"] == "0" and first["ok"] == bool(force[0] > 0)
+    assert np.float32(first["f32"]) == np.float32(force[0])
+    assert theirs["channel_metadata"]["/b/rig/load_cell/force"]["rig_id"] == "sim-1"
+    assert [a["name"] for a in theirs["attachments"]] == ["manifest.json", "foxglove_layout.json"]
