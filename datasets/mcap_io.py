@@ -3,10 +3,11 @@
 Writing (:class:`McapRecorder`)::
 
     with McapRecorder(path, session={"rig": "sim"}, manifest={...}, start_ns=time.time_ns()) as rec:
-        rec.write_columns("/rig/load_cell/force", t_ns, {"force_n": force}, message_type="workbench_msgs/msg/Force",
-                          units={"force_n": "N"}, metadata={"rig_id": "sim"})
+        rec.write_columns("/rig/load_cell/force", t_ns, {"force_n": force},
+                          message_type="workbench_msgs/msg/Force", units={"force_n": "N"},
+                          metadata={"rig_id": "sim"})
         rec.write("/rig/events", t_ns_event, {"kind": "limit", "detail": "..."})   # one JSON message
-        rec.add_plot("run", ["/rig/load_cell/force.force_n", "/rig/command/duty.duty"])
+        rec.add_plot("run", [["/rig/load_cell/force.force_n"], ["/rig/command/duty.duty"]])
 
 Encoding. A channel of numeric columns (:meth:`McapRecorder.write_columns`) is written as ROS 2
 messages (schema encoding ``ros2msg``, message encoding ``cdr``): a ``std_msgs/Header header``
@@ -15,15 +16,22 @@ bool). Every message of a channel then has the same size, so a whole channel is 
 array (MCAP message record header + CDR body) built in a few vectorised assignments, cut into
 chunks of about ``chunk_size`` bytes (1 MiB), zstd-compressed, and on reading one chunk is one
 ``np.frombuffer``. Foxglove (and Lichtblick) decode ``ros2msg``/``cdr`` natively, with the schema
-text carried in the file. Measured for 1 M one-float messages on this machine (2 cores, load ~1.3),
-encoding only: numpy CDR 0.5 s; vectorised JSON with pyarrow string kernels 3.4 s; ``orjson`` per
-message 11.3 s; ``json.dumps`` per message 29.3 s (what the old per-message writer spent, before
-``Writer.add_message``). A CDR force message is 20 bytes of payload against ~75 for its JSON;
-protobuf was not taken because its varint fields (and ``google.protobuf.Timestamp``) make message
-sizes vary, which rules out the one-structured-array build and read.
+text carried in the file.
+
+Measured on this machine (2 cores shared with other work, load 9-12; the numbers are for choosing,
+benchmarks/datasets_store.py re-measures): encoding 1 M one-float messages takes 0.5 s as numpy
+CDR, 3.4 s as vectorised JSON (pyarrow string kernels), 11.3 s with ``orjson`` per message and
+29.3 s with ``json.dumps`` per message (the old writer, before ``Writer.add_message``). Protobuf was
+not taken: its varint fields (and ``google.protobuf.Timestamp``) make message sizes vary, which
+rules out the one-structured-array build and read. 1 M samples on 3 channels (3 M messages, CRCs
+on): write 249 000 messages/s, read every channel 353 000 messages/s. The default validation
+recording (16 runs, 128 channels, 268 928 messages): written in 2.0 s (the per-message JSON writer:
+64 s at the same load), 11.9 MB (JSON: 12.7 MB; zstd level 1, as small as level 3 here and twice as
+fast), every channel read in 1.9 s (JSON: 36 s), one channel in 0.17 s; 4 schemas (JSON: 128).
+
 One schema per message type: schemas are shared by name (``message_type``), so the 16 runs of a
-validation recording carry 5 schemas, not one per topic. Channel metadata carries ``units`` (JSON
-field → unit) and whatever ``metadata`` the caller gives (the rig id).
+validation recording carry 4 schemas (5 with events), not one per topic. Channel metadata carries
+``units`` (JSON field → unit) and whatever ``metadata`` the caller gives (the rig id).
 
 Times. ``log_time`` = ``publish_time`` = the message time in epoch nanoseconds: the caller passes
 absolute times (the acquisition clock; ``start_ns``, the recording's start, is written to the
@@ -111,7 +119,7 @@ DATA_END_RECORD_SIZE = 1 + 8 + 4
 MESSAGE_HEADER_SIZE = 1 + 8 + 2 + 4 + 8 + 8
 CDR_LE = 0x00000100  # encapsulation header 00 01 00 00 read as a little-endian uint32
 CDR_HEADER_SIZE = 16  # std_msgs/Header with an empty frame id: sec, nanosec, len=1, "\0", 3 pad bytes
-_ZSTD_LEVEL = 3
+_ZSTD_LEVEL = 1  # as small as level 3 on these records (within 2 %), twice as fast
 _CRC_BLOCK = 1 << 24
 _FIELD_NAME = re.compile(r"^[a-z][a-z0-9]*(_[a-z0-9]+)*$")
 _TYPE_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
@@ -505,18 +513,21 @@ class McapRecorder:
             return 0
         self._flush_pending()
         dtype = _record_dtype(fields)
-        rec = np.zeros(n, dtype)
-        rec["op"] = Opcode.MESSAGE
-        rec["length"] = dtype.itemsize - 9
-        rec["channel"] = channel.id
+        template = np.zeros((), dtype)  # the bytes every message of the channel shares (padding zero)
+        template["op"] = Opcode.MESSAGE
+        template["length"] = dtype.itemsize - 9
+        template["channel"] = channel.id
+        template["encapsulation"] = CDR_LE
+        template["frame_id_length"] = 1
+        rec = np.empty(n, dtype)
+        rec.view(np.uint8).reshape(n, dtype.itemsize)[:] = np.frombuffer(template.tobytes(), np.uint8)
         seq0 = self._sequence[channel.id]
         rec["sequence"] = (np.arange(seq0, seq0 + n, dtype=np.uint64) & 0xFFFFFFFF).astype(np.uint32)
         rec["log_time"] = t
         rec["publish_time"] = t
-        rec["encapsulation"] = CDR_LE
-        rec["sec"] = t // NS_PER_S
-        rec["nanosec"] = t % NS_PER_S
-        rec["frame_id_length"] = 1
+        sec, nanosec = np.divmod(t, NS_PER_S)
+        rec["sec"] = sec
+        rec["nanosec"] = nanosec
         for (name, _), a in zip(fields, arrays, strict=True):
             rec[name] = a
         raw = rec.view(np.uint8).reshape(-1).data
@@ -1002,29 +1013,45 @@ class McapRecording(Mapping[str, pd.DataFrame]):
 
     def _decode_cdr(self, channel: Channel, fields: list[tuple[str, str]]) -> pd.DataFrame:
         dtype = _record_dtype(fields)
-        parts = []
+        size = dtype.itemsize
+        template = np.zeros((), dtype)
+        template["op"] = Opcode.MESSAGE
+        template["length"] = size - 9
+        template["channel"] = channel.id
+        template["encapsulation"] = CDR_LE
+        template["frame_id_length"] = 1
+        # bytes every record of the channel must have: opcode, length, channel id, CDR encapsulation,
+        # frame id length and terminator (not the padding, which other writers may fill)
+        fixed = np.r_[0:11, 31:35, 43:48]
+        expected = np.frombuffer(template.tobytes(), np.uint8)[fixed]
+        views = []
         for records in self._chunks_of(channel.id):
-            n, rest = divmod(len(records), dtype.itemsize)
-            view = np.frombuffer(records, dtype, count=n) if not rest else None
-            homogeneous = view is not None and bool(
-                (view["op"] == Opcode.MESSAGE).all() and (view["length"] == dtype.itemsize - 9).all()
-                and (view["channel"] == channel.id).all())
-            if not homogeneous:  # a chunk shared with other channels: pick this channel's records
+            n, rest = divmod(len(records), size)
+            raw = np.frombuffer(records, np.uint8)
+            if rest or not (raw.reshape(n, size)[:, fixed] == expected).all():
+                # a chunk shared with other channels (or damaged): pick this channel's records one by one
                 picked = bytearray()
-                for _, data in self._messages(records, channel.id):
-                    if len(data) != dtype.itemsize - MESSAGE_HEADER_SIZE:
+                for log_time, data in self._messages(records, channel.id):
+                    if len(data) != size - MESSAGE_HEADER_SIZE:
                         raise self._fail(f"{channel.topic}: a message of {len(data)} bytes, the schema says "
-                                         f"{dtype.itemsize - MESSAGE_HEADER_SIZE}")
-                    picked += bytes(MESSAGE_HEADER_SIZE) + data
-                view = np.frombuffer(bytes(picked), dtype)
-            assert view is not None
-            if not ((view["encapsulation"] == CDR_LE).all() and (view["frame_id_length"] == 1).all()):
-                raise self._fail(f"{channel.topic}: a message is not little-endian CDR with an empty frame id")
-            parts.append(view)
-        rec = np.concatenate(parts) if parts else np.zeros(0, dtype)
-        cols: dict[str, np.ndarray] = {"t_ns": rec["log_time"].astype(np.int64)}
+                                         f"{size - MESSAGE_HEADER_SIZE}")
+                    picked += struct.pack("<BQHIQQ", Opcode.MESSAGE, size - 9, channel.id, 0, log_time, log_time)
+                    picked += data
+                raw = np.frombuffer(bytes(picked), np.uint8)
+                n = len(raw) // size
+                if not (raw.reshape(n, size)[:, fixed] == expected).all():
+                    raise self._fail(f"{channel.topic}: a message is not little-endian CDR with an empty frame id")
+            views.append(raw.view(dtype))
+        total = sum(len(v) for v in views)
+        cols: dict[str, np.ndarray] = {"t_ns": np.empty(total, np.int64)}
         for name, _ in fields:
-            cols[name] = np.ascontiguousarray(rec[name]).astype(rec.dtype[name].newbyteorder("="), copy=False)
+            cols[name] = np.empty(total, dtype[name].newbyteorder("="))
+        pos = 0
+        for v in views:
+            cols["t_ns"][pos: pos + len(v)] = v["log_time"]
+            for name, _ in fields:
+                cols[name][pos: pos + len(v)] = v[name]
+            pos += len(v)
         df = pd.DataFrame(cols, copy=False)
         df.attrs["topic"] = channel.topic
         df.attrs["units"] = self.units.get(channel.topic, {})

@@ -414,3 +414,29 @@ def test_independent_reader_decodes_column_recordings(tmp_path):
     assert np.float32(first["f32"]) == np.float32(force[0])
     assert theirs["channel_metadata"]["/b/rig/load_cell/force"]["rig_id"] == "sim-1"
     assert [a["name"] for a in theirs["attachments"]] == ["manifest.json", "foxglove_layout.json"]
+
+
+def test_cdr_channels_sharing_chunks_decode(tmp_path):
+    """CDR messages of two channels interleaved in one chunk (as another writer may make them)."""
+    from mcap.writer import CompressionType, Writer
+
+    fields = [("force_n", "float64")]
+    dtype = mcap_io._record_dtype(fields)
+    path = tmp_path / "mixed.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+        w.start()
+        sid = w.register_schema("m/msg/Force", "ros2msg", mcap_io.ros2_schema(fields).encode())
+        a, b = (w.register_channel(topic, "cdr", sid) for topic in ("/a", "/b"))
+        for i in range(100):
+            for cid, value in ((a, i * 1.5), (b, -i * 1.0)):
+                t = T0_NS + i * 10**7
+                rec = np.zeros(1, dtype)
+                rec["encapsulation"], rec["frame_id_length"] = mcap_io.CDR_LE, 1
+                rec["sec"], rec["nanosec"], rec["force_n"] = t // 10**9, t % 10**9, value
+                w.add_message(cid, t, rec.tobytes()[mcap_io.MESSAGE_HEADER_SIZE:], t)
+        w.finish()
+    rec = open_mcap(path)
+    assert rec.n_chunks == 1
+    assert np.array_equal(rec["/a"]["force_n"], np.arange(100) * 1.5)
+    assert np.array_equal(rec["/b"]["t_ns"], T0_NS + np.arange(100) * 10**7)
