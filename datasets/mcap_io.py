@@ -24,7 +24,7 @@ CDR, 3.4 s as vectorised JSON (pyarrow string kernels), 11.3 s with ``orjson`` p
 29.3 s with ``json.dumps`` per message (the old writer, before ``Writer.add_message``). Protobuf was
 not taken: its varint fields (and ``google.protobuf.Timestamp``) make message sizes vary, which
 rules out the one-structured-array build and read. 1 M samples on 3 channels (3 M messages, CRCs
-on): write 249 000 messages/s, read every channel 353 000 messages/s. The default validation
+on, load 10): write 304 000 messages/s, read every channel 537 000 messages/s. The default validation
 recording (16 runs, 128 channels, 268 928 messages): written in 2.0 s (the per-message JSON writer:
 64 s at the same load), 11.9 MB (JSON: 12.7 MB; zstd level 1, as small as level 3 here and twice as
 fast), every channel read in 1.9 s (JSON: 36 s), one channel in 0.17 s; 4 schemas (JSON: 128).
