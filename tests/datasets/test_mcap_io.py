@@ -440,3 +440,19 @@ def test_cdr_channels_sharing_chunks_decode(tmp_path):
     assert rec.n_chunks == 1
     assert np.array_equal(rec["/a"]["force_n"], np.arange(100) * 1.5)
     assert np.array_equal(rec["/b"]["t_ns"], T0_NS + np.arange(100) * 10**7)
+
+
+def test_the_mcap_library_validates_column_recordings(tmp_path):
+    """The mcap package's own readers (indexed and linear, CRCs on) accept the hand-built chunks."""
+    path, t, _ = _columns_recording(tmp_path / "c.mcap", chunk_size=8192)
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        counts: dict[str, int] = {}
+        for _, channel, _message in reader.iter_messages(log_time_order=False):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        summary = reader.get_summary()
+    assert counts == open_mcap(path).message_counts
+    assert summary.statistics.message_count == sum(counts.values())
+    kinds = [type(r).__name__ for r in StreamReader(str(path), validate_crcs=True).records]
+    assert kinds[:3] == ["Header", "Metadata", "Attachment"] and kinds[-1] == "Footer"
+    assert kinds.count("Message") == sum(counts.values()) and "DataEnd" in kinds  # chunks unpacked, CRCs checked
