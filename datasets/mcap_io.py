@@ -18,16 +18,17 @@ chunks of about ``chunk_size`` bytes (1 MiB), zstd-compressed, and on reading on
 ``np.frombuffer``. Foxglove (and Lichtblick) decode ``ros2msg``/``cdr`` natively, with the schema
 text carried in the file.
 
-Measured on this machine (2 cores shared with other work, load 9-12; the numbers are for choosing,
-benchmarks/datasets_store.py re-measures): encoding 1 M one-float messages takes 0.5 s as numpy
-CDR, 3.4 s as vectorised JSON (pyarrow string kernels), 11.3 s with ``orjson`` per message and
-29.3 s with ``json.dumps`` per message (the old writer, before ``Writer.add_message``). Protobuf was
-not taken: its varint fields (and ``google.protobuf.Timestamp``) make message sizes vary, which
-rules out the one-structured-array build and read. 1 M samples on 3 channels (3 M messages, CRCs
-on, load 10): write 304 000 messages/s, read every channel 537 000 messages/s. The default validation
-recording (16 runs, 128 channels, 268 928 messages): written in 2.0 s (the per-message JSON writer:
-64 s at the same load), 11.9 MB (JSON: 12.7 MB; zstd level 1, as small as level 3 here and twice as
-fast), every channel read in 1.9 s (JSON: 36 s), one channel in 0.17 s; 4 schemas (JSON: 128).
+Measured on this machine (2 cores shared with other work; the numbers are for choosing,
+benchmarks/datasets_store.py re-measures). At load 1.3, encoding 1 M one-float messages takes 0.5 s
+as numpy CDR, 3.4 s as vectorised JSON (pyarrow string kernels), 11.3 s with ``orjson`` per message
+and 29.3 s with ``json.dumps`` per message (the old writer, before ``Writer.add_message``). Protobuf
+was not taken: its varint fields (and ``google.protobuf.Timestamp``) make message sizes vary, which
+rules out the one-structured-array build and read. 1 M samples on 3 channels (3 M messages, CRCs on,
+load 10): write 304 000 messages/s, read every channel 537 000 messages/s. The default validation
+recording (16 runs, 128 channels, 268 928 messages), at load 11: written in 2.0 s (the per-message
+JSON writer: 64 s at the same load), 11.9 MB (JSON: 12.7 MB; zstd level 1, as small as level 3 here
+and twice as fast), every channel read in 1.9 s (JSON: 36 s), one channel in 0.17 s; 4 schemas
+(JSON: 128).
 
 One schema per message type: schemas are shared by name (``message_type``), so the 16 runs of a
 validation recording carry 4 schemas (5 with events), not one per topic. Channel metadata carries
