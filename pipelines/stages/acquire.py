@@ -215,6 +215,7 @@ def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str,
     duty = excitation(plan, params.ts_s, (params.duty_min, params.duty_max))
     log.info("acquire %s: %d samples (%.0f s) on %s", label, len(duty), len(duty) * params.ts_s, plan.rig)
     t_wall = time.perf_counter()
+    start_ns = time.time_ns()  # the acquisition clock at sample 0: the recording's absolute log times
     try:
         with (progress_factory or no_progress)(f"acquire {label}") as progress:
             rec = run_open_loop(rig, duty, preload_n=plan.preload_n, supervisor_limits=safety_limits(params),
@@ -251,8 +252,8 @@ def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str,
     session = {"stage": STAGE, "rig_id": rig.rig_id, "label": label}
 
     def write(d) -> None:
-        with d.recording("recording", session=session, manifest=manifest) as mc:
-            write_recording(mc, rec)
+        with d.recording("recording", session=session, manifest=manifest, start_ns=start_ns) as mc:
+            write_recording(mc, rec, t0_ns=start_ns, rig_id=rig.rig_id)
 
     art = Artefacts(writers=[write], manifest=manifest, status=status, reason=reason, label=label)
     table = recording_table(rec, extra={"stiffness_n_per_m": float(key_params["stiffness_n_per_m"])})

@@ -9,6 +9,7 @@ the figures in the style of the paper's Figs. 5-8.
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 import pandas as pd
@@ -45,15 +46,16 @@ def _compute(tests, noise, derivative_filter_s, seed, params) -> Artefacts:
     table = pd.DataFrame(result.table())
     table["paper_saving_percent"] = [paper.PAPER_ENERGY_SAVINGS_PERCENT[t] for t in table["test"]]
 
+    start_ns = time.time_ns()  # the simulated run's wall-clock start: absolute MCAP log times
+
     def write(d) -> None:
-        with d.recording("energy", session={"stage": STAGE}, manifest={"params": params}) as mc:
+        with d.recording("energy", session={"stage": STAGE}, manifest={"params": params},
+                         start_ns=start_ns) as mc:
             for tc in result.tests:
                 for run in (tc.hybrid, tc.valve):
                     cols = {k: np.asarray(v, dtype=float) for k, v in run.columns.items() if k != "t_s"}
-                    t_ns = t_ns_of(run.columns["t_s"])
-                    topic = f"/energy/{tc.test}/{run.system}"
-                    for i in range(len(t_ns)):
-                        mc.write(topic, int(t_ns[i]), {k: float(v[i]) for k, v in cols.items()})
+                    mc.write_columns(f"/energy/{tc.test}/{run.system}", t_ns_of(run.columns["t_s"], start_ns), cols,
+                                     message_type=f"workbench_msgs/msg/Energy{run.system.capitalize()}")
 
     art = Artefacts(writers=[write])
     art.table("energy", table, units={c: ("J" if c.endswith("_j") else "%" if c.endswith("_percent")

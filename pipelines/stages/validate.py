@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -174,7 +175,7 @@ def _compute(store, design_id, scenarios, options: ValidateOptions, base_params,
     runs: dict[str, dict] = {}
     events: list[dict] = []
     aborted: list[str] = []
-    recorded: list[tuple[str, Recording]] = []
+    recorded: list[tuple[str, Recording, int, str]] = []
     n_total = len(scenarios) * len(factories)
     done = 0
     for sc in scenarios:
@@ -184,13 +185,14 @@ def _compute(store, design_id, scenarios, options: ValidateOptions, base_params,
         runs[sc.name] = {}
         for name, make in factories.items():
             rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
+            start_ns = time.time_ns()  # this run's wall-clock start: absolute log times in the MCAP
             with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
                 rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
                                       supervisor=scenario_limits(sc, rig_params), progress=cb)
             rig.close()
             done += 1
             runs[sc.name][name] = rec
-            recorded.append((f"/{sc.name}/{name}", rec))
+            recorded.append((f"/{sc.name}/{name}", rec, start_ns, rig.rig_id))
             if rec.aborted:
                 aborted.append(f"{sc.name}/{name}: {rec.aborted}")
                 events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)
@@ -205,8 +207,8 @@ def _compute(store, design_id, scenarios, options: ValidateOptions, base_params,
     def write_validation(d) -> None:
         with d.recording("validation", session={"stage": STAGE, "design": design_id},
                          manifest={"design": design_id, "params": params}) as mc:
-            for prefix, rec in recorded:
-                write_recording(mc, rec, prefix=prefix)
+            for prefix, rec, start_ns, rig_id in recorded:
+                write_recording(mc, rec, prefix=prefix, t0_ns=start_ns, rig_id=rig_id)
 
     art = Artefacts(writers=[write_validation])
     metrics = pd.DataFrame(rows)
