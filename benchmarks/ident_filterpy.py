@@ -23,22 +23,22 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.ident import discretise, fit_p2, prbs_input, smooth_force, steady_state_x0, track_plant
-from workbench.ident.structures import Structure, denominator, numerator
+from workbench.ident import discretise_zoh, fit_p2, prbs_input, smooth_force, steady_state_x0, track_plant
+from workbench.ident.structures import ModelStructure, denominator, numerator
 
 TS = 0.01
 K, T1 = 1.1e4, 0.13
 
 
 def clean_force(u: np.ndarray, t2: float) -> np.ndarray:
-    dm = discretise(numerator(K), denominator(Structure.parse("P2"), {"t1_s": T1, "t2_s": t2}), TS)
+    dm = discretise_zoh(numerator(K), denominator(ModelStructure.parse("P2"), {"t1_s": T1, "t2_s": t2}), TS)
     return dm.forced(u) + dm.free(steady_state_x0(K, T1, t2, float(np.mean(u))), u.size)
 
 
 def switch_force(u: np.ndarray, t2a: float, t2b: float, n_sw: int) -> np.ndarray:
-    P = Structure.parse("P2")
-    da = discretise(numerator(K), denominator(P, {"t1_s": T1, "t2_s": t2a}), TS)
-    db = discretise(numerator(K), denominator(P, {"t1_s": T1, "t2_s": t2b}), TS)
+    P = ModelStructure.parse("P2")
+    da = discretise_zoh(numerator(K), denominator(P, {"t1_s": T1, "t2_s": t2a}), TS)
+    db = discretise_zoh(numerator(K), denominator(P, {"t1_s": T1, "t2_s": t2b}), TS)
     x = steady_state_x0(K, T1, t2a, 0.45)
     y = np.empty(u.size)
     for k in range(u.size):

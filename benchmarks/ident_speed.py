@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.ident import discretise, fit_p2, prbs_input, steady_state_x0
-from workbench.ident.structures import Structure, denominator, numerator
+from workbench.ident import discretise_zoh, fit_p2, prbs_input, steady_state_x0
+from workbench.ident.structures import ModelStructure, denominator, numerator
 
 
 def main() -> None:
@@ -33,7 +33,7 @@ def main() -> None:
     ts = 0.01
     u = prbs_input(ts_s=ts)
     k, t1, t2 = 1.1e4, 0.13, 6.8
-    dm = discretise(numerator(k), denominator(Structure.parse("P2"), {"t1_s": t1, "t2_s": t2}), ts)
+    dm = discretise_zoh(numerator(k), denominator(ModelStructure.parse("P2"), {"t1_s": t1, "t2_s": t2}), ts)
     y = dm.forced(u) + dm.free(steady_state_x0(k, t1, t2, 0.45), u.size)
     y = y + 2.0 * np.random.default_rng(0).standard_normal(u.size)
     fit_p2(u[:2000], y[:2000], ts)  # warm-up (imports, caches)

@@ -11,13 +11,13 @@ from .errors import IdentDataError, IdentificationError
 from .family import Family, FamilyMember, MergeResult, merge_models, p2_tf
 from .frf import Consistency, FrfResult, check_consistency, frf_prbs
 from .process import ProcessModel, fit_joint, fit_p2, select_structure
-from .structures import DiscreteModel, Structure, align_rig_convention, discretise
+from .structures import DiscreteModel, ModelStructure, align_rig_convention, discretise_zoh
 from .tracking import PlantTrack, SmoothedForce, smooth_force, track_plant
 
 __all__ = [
     "Consistency", "CramerRao", "DiscreteModel", "Family", "FamilyMember", "FrfResult", "IdentDataError",
     "IdentificationError", "MergeResult", "PlantTrack", "PrbsPreview", "ProcessModel", "ResidualTest",
-    "SmoothedForce", "Structure", "align_rig_convention", "check_consistency", "crb_p2", "discretise",
+    "SmoothedForce", "ModelStructure", "align_rig_convention", "check_consistency", "crb_p2", "discretise_zoh",
     "fit_joint", "fit_p2", "fit_percent", "frf_prbs", "merge_models", "p2_tf", "prbs_input", "preview_prbs",
     "residual_test", "select_structure", "smooth_force", "steady_state_x0", "track_plant",
 ]

@@ -16,7 +16,7 @@ from scipy.signal import max_len_seq
 
 from .errors import IdentDataError
 from .process import _Problem
-from .structures import Structure
+from .structures import ModelStructure
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ def crb_p2(u: np.ndarray, ts_s: float, k: float, t1_s: float, t2_s: float, noise
     Raises:
         IdentDataError: non-positive time constants or noise, a structure other than P1/P2[D][Z].
     """
-    s = Structure.parse(structure)
+    s = ModelStructure.parse(structure)
     if s.underdamped:
         raise IdentDataError("crb_p2 covers real-pole structures (P1, P2, with D and Z)", reason="bad_argument",
                              field="structure")

@@ -27,7 +27,7 @@ from scipy import stats
 from .errors import IdentDataError
 from .frf import FrfResult
 from .process import ProcessModel
-from .structures import Structure
+from .structures import ModelStructure
 
 _KT = ("k", "t1_s", "t2_s")
 _NOMINALS = ("stiffest", "softest", "weighted", "box_center")
@@ -122,7 +122,7 @@ class Family:
             raise IdentDataError(f"n_edge = {self.n_edge!r} is not allowed: expected an integer >= 2",
                                  reason="bad_argument", field="n_edge")
         for m in self.members:
-            s = Structure.parse(m.model.structure)
+            s = ModelStructure.parse(m.model.structure)
             if s.name != "P2":
                 raise IdentDataError(f"member {m.label!r} has structure {m.model.structure}; the family needs"
                                      f" P2 models (K, T1, T2 only: a delay or zero would be dropped silently)",

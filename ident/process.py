@@ -28,10 +28,11 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.signal import convolve, lfilter
 
 from .checks import ResidualTest, check_record, fit_percent, residual_test
 from .errors import IdentDataError, IdentificationError
-from .structures import DiscreteModel, Structure, denominator, discretise, numerator
+from .structures import DiscreteModel, ModelStructure, denominator, discretise_zoh, numerator
 
 log = logging.getLogger(__name__)
 
@@ -109,8 +110,8 @@ class ProcessModel:
 
     # --- the plant ----------------------------------------------------------------------------
     @property
-    def struct(self) -> Structure:
-        return Structure.parse(self.structure)
+    def struct(self) -> ModelStructure:
+        return ModelStructure.parse(self.structure)
 
     def _poles(self) -> dict[str, float]:
         s = self.struct
@@ -128,7 +129,7 @@ class ProcessModel:
     def discrete(self, ts_s: float | None = None) -> DiscreteModel:
         """Exact ZOH discretisation (dead time included) at ``ts_s`` (default: the fit's)."""
         num, den = self.num_den()
-        return discretise(num, den, self.ts_s if ts_s is None else ts_s, self.td_s)
+        return discretise_zoh(num, den, self.ts_s if ts_s is None else ts_s, self.td_s)
 
     def to_tf(self, pade_order: int = 3) -> control.TransferFunction:
         """Continuous ``control.TransferFunction``; a dead time becomes a Padé approximation of
@@ -256,7 +257,7 @@ class ProcessModel:
 def _forced_unit(dm: DiscreteModel, model: ProcessModel, u: np.ndarray) -> np.ndarray:
     """Forced response of the model divided by K (the zero and the dead time included)."""
     num = numerator(1.0, model.tz_s, model.struct.zero)
-    return discretise(num, model.num_den()[1], dm.ts_s, model.td_s).forced(u)
+    return discretise_zoh(num, model.num_den()[1], dm.ts_s, model.td_s).forced(u)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -269,7 +270,7 @@ class _Problem:
     theta = [structural (ln T1, ln T2 | ln wn, ln zeta; tz_s; td_s), K, per record: offset, x0...]
     """
 
-    def __init__(self, structure: Structure, records: list[tuple[np.ndarray, np.ndarray]], ts_s: float,
+    def __init__(self, structure: ModelStructure, records: list[tuple[np.ndarray, np.ndarray]], ts_s: float,
                  initial: str, max_delay_s: float) -> None:
         self.s = structure
         self.records = records
@@ -333,7 +334,7 @@ class _Problem:
     def parts(self, th: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
         """Per record: unit-gain forced response g_r and free basis F_r (or None)."""
         poles, tz, td = self.natural(th)
-        dm = discretise(numerator(1.0, tz, self.s.zero), denominator(self.s, poles), self.ts_s, td)
+        dm = discretise_zoh(numerator(1.0, tz, self.s.zero), denominator(self.s, poles), self.ts_s, td)
         out = []
         for u, _ in self.records:
             g = dm.forced(u)
@@ -424,51 +425,157 @@ class _Problem:
     def _grid_search(self, n_grid: int, delays: Sequence[int]) -> tuple[np.ndarray, float, int]:
         """Grid search. The linear least squares uses every ``stride``-th sample (at most about
         4000 rows per record; the simulation itself is always over the full record), which only
-        affects which grid point starts the optimiser."""
-        ts = self.ts_s
+        affects which grid point starts the optimiser.
+
+        Real poles: every grid point's SSR at once (:meth:`_grid_ssr_real`), then the best point
+        evaluated again in the fitter's own coordinates (:meth:`_grid_point`), so the start is
+        exactly what a point-by-point search gives. Underdamped poles: point by point.
+        """
         strides = [max(1, u.size // 4000) for u, _ in self.records]
         rows = [np.arange(0, u.size, st) for (u, _), st in zip(self.records, strides, strict=True)]
         y_sub = np.concatenate([y[ix] for (_, y), ix in zip(self.records, rows, strict=True)])
-        n_rows = y_sub.size
-        n_shared = 2 if self.s.zero else 1
-        ncols = n_shared + self.R * self.n_per
-        best: tuple[float, np.ndarray, int] | None = None
-        for d in delays:
-            td = d * ts
-            for pp in self._pole_points(n_grid):
-                th = self._grid_theta(pp, td)
-                poles, _, _ = self.natural(th)
-                den = denominator(self.s, poles)
-                dm1 = discretise(numerator(1.0), den, ts, td)
-                dms = discretise(np.array([1.0, 0.0]), den, ts, td) if self.s.zero else None
-                X = np.zeros((n_rows, ncols))
-                row = 0
-                for r, ((u, _), ix, st) in enumerate(zip(self.records, rows, strides, strict=True)):
-                    m = ix.size
-                    X[row: row + m, 0] = dm1.forced(u)[ix]
-                    if dms is not None:
-                        X[row: row + m, 1] = dms.forced(u)[ix]
-                    base = n_shared + r * self.n_per
-                    X[row: row + m, base] = 1.0
-                    if self.n_x0:
-                        X[row: row + m, base + 1: base + self.n_per] = _strided_free_basis(dm1, st, m)
-                    row += m
-                coef, ssr = _linear_ls(X, y_sub)
-                if not np.isfinite(ssr):
-                    continue
-                if best is None or ssr < best[0]:
-                    full = np.zeros(self.n_theta)
-                    full[: self.n_struct] = th
-                    k = coef[0]
-                    full[self.n_struct] = k
-                    if self.s.zero:
-                        full[self.struct_names.index("tz_s")] = coef[1] / k if abs(k) > 0 else 0.0
-                    full[self.n_struct + 1:] = coef[n_shared:]
+        points = self._pole_points(n_grid)
+        if self.s.underdamped:
+            best: tuple[float, np.ndarray, int] | None = None
+            for d in delays:
+                for pp in points:
+                    ssr, full = self._grid_point(pp, d, rows, strides, y_sub)
+                    if np.isfinite(ssr) and (best is None or ssr < best[0]):
+                        best = (ssr, full, d)
+        else:
+            ssr_all = self._grid_ssr_real(n_grid, delays, rows, y_sub)
+            best = None
+            if np.any(np.isfinite(ssr_all)):
+                flat = int(np.argmin(np.where(np.isfinite(ssr_all), ssr_all, np.inf)))
+                d = int(delays[flat // len(points)])
+                ssr, full = self._grid_point(points[flat % len(points)], d, rows, strides, y_sub)
+                if np.isfinite(ssr):
                     best = (ssr, full, d)
         if best is None:
             raise IdentificationError("the initialisation grid found no finite fit", reason="non_finite",
                                       structure=self.s.name)
         return best[1], best[0], best[2]
+
+    def _grid_point(self, pole_pt: tuple[float, ...], d: int, rows: list[np.ndarray], strides: list[int],
+                    y_sub: np.ndarray) -> tuple[float, np.ndarray]:
+        """SSR and full theta (linear parameters solved) at one grid point, integer delay ``d``."""
+        ts = self.ts_s
+        td = d * ts
+        n_shared = 2 if self.s.zero else 1
+        th = self._grid_theta(pole_pt, td)
+        poles, _, _ = self.natural(th)
+        den = denominator(self.s, poles)
+        dm1 = discretise_zoh(numerator(1.0), den, ts, td)
+        dms = discretise_zoh(np.array([1.0, 0.0]), den, ts, td) if self.s.zero else None
+        X = np.zeros((y_sub.size, n_shared + self.R * self.n_per))
+        row = 0
+        for r, ((u, _), ix, st) in enumerate(zip(self.records, rows, strides, strict=True)):
+            m = ix.size
+            X[row: row + m, 0] = dm1.forced(u)[ix]
+            if dms is not None:
+                X[row: row + m, 1] = dms.forced(u)[ix]
+            base = n_shared + r * self.n_per
+            X[row: row + m, base] = 1.0
+            if self.n_x0:
+                X[row: row + m, base + 1: base + self.n_per] = _strided_free_basis(dm1, st, m)
+            row += m
+        coef, ssr = _linear_ls(X, y_sub)
+        full = np.zeros(self.n_theta)
+        full[: self.n_struct] = th
+        k = coef[0]
+        full[self.n_struct] = k
+        if self.s.zero:
+            full[self.struct_names.index("tz_s")] = coef[1] / k if abs(k) > 0 else 0.0
+        full[self.n_struct + 1:] = coef[n_shared:]
+        return ssr, full
+
+    def _grid_ssr_real(self, n_grid: int, delays: Sequence[int], rows: list[np.ndarray],
+                       y_sub: np.ndarray) -> np.ndarray:
+        """SSR of every (delay, pole point) of :meth:`_pole_points` for real poles, shape (delays, points).
+
+        Exact ZOH algebra instead of one simulation per point: with ``h_T`` the unit-gain first-order
+        response, ``1/((1+T1 s)(1+T2 s)) = (T2 h_T2 - T1 h_T1)/(T2 - T1)`` and
+        ``s/((1+T1 s)(1+T2 s)) = (h_T1 - h_T2)/(T2 - T1)``; an integer delay ``d`` with the prehistory
+        ``u[0]`` is ``u[0] (1 - lam^k) + h0_T[k - d]`` (``h0_T`` the response to ``u - u[0]``); the
+        free response spans ``{lam1^k, lam2^k}``, the same least-squares column space as the
+        observable-form basis. So every design matrix is ``B W_p`` with one base ``B`` per record
+        (the ``h_T``, the ``lam_T^k`` and a constant; one first-order filter per time constant) and
+        sparse weights ``W_p``: the scaled normal equations come from ``B^T B`` and are solved with
+        the cut-off of :func:`_linear_ls`, the residual ``y - B W_p c_p`` is computed explicitly.
+        """
+        ts = self.ts_s
+        n_t = n_grid
+        taus = np.geomspace(ts / 2.0, self.duration_s, n_t)
+        lam = np.exp(-ts / taus)
+        if self.n == 1:
+            ii = np.arange(n_t)
+            jj = ii
+        else:
+            ii, jj = np.triu_indices(n_t, k=1)
+        n_pts = ii.size
+        pts = np.arange(n_pts)
+        d_max = int(max(delays))
+        n_shared = 2 if self.s.zero else 1
+        ncols = n_shared + self.R * self.n_per
+        nb = 2 * n_t + 1  # base vectors per record: h_T, lam_T^k, 1
+        W = np.zeros((n_pts, self.R * nb, ncols))
+        t_i, t_j = taus[ii], taus[jj]
+        for r in range(self.R):
+            o = r * nb
+            if self.n == 1:
+                W[pts, o + ii, 0] = 1.0
+            else:
+                W[pts, o + jj, 0] = t_j / (t_j - t_i)
+                W[pts, o + ii, 0] = -t_i / (t_j - t_i)
+                if self.s.zero:
+                    W[pts, o + ii, 1] = 1.0 / (t_j - t_i)
+                    W[pts, o + jj, 1] = -1.0 / (t_j - t_i)
+            base = n_shared + r * self.n_per
+            W[pts, o + 2 * n_t, base] = 1.0
+            if self.n_x0:
+                W[pts, o + n_t + ii, base + 1] = 1.0
+                if self.n == 2:
+                    W[pts, o + n_t + jj, base + 2] = 1.0
+        pre = []
+        row = 0
+        for (u, _), ix in zip(self.records, rows, strict=True):
+            du = u - u[0]
+            h0 = np.zeros((n_t, d_max + u.size))
+            for t in range(n_t):
+                h0[t, d_max:] = lfilter([0.0, 1.0 - lam[t]], [1.0, -lam[t]], du)
+            powers = lam[:, None] ** ix[None, :].astype(float)
+            pre.append((float(u[0]), h0, powers, ix, y_sub[row: row + ix.size]))
+            row += ix.size
+        out = np.full((len(delays), n_pts), np.inf)
+        for a, d in enumerate(delays):
+            M = np.zeros((self.R * nb, self.R * nb))
+            by = np.zeros(self.R * nb)
+            bases = []
+            for r, (u0, h0, powers, ix, yr) in enumerate(pre):
+                B = np.empty((nb, ix.size))
+                B[:n_t] = u0 * (1.0 - powers) + h0[:, d_max + ix - d]
+                B[n_t: 2 * n_t] = powers
+                B[2 * n_t] = 1.0
+                sl = slice(r * nb, (r + 1) * nb)
+                M[sl, sl] = B @ B.T
+                by[sl] = B @ yr
+                bases.append(B)
+            G = np.transpose(W, (0, 2, 1)) @ (M @ W)
+            b = np.einsum("pbc,b->pc", W, by)
+            ok = np.all(np.isfinite(G), axis=(1, 2)) & np.all(np.isfinite(b), axis=1)
+            if not np.any(ok):
+                continue
+            norms = np.sqrt(np.clip(np.einsum("pcc->pc", G[ok]), 0.0, None))
+            norms[norms == 0.0] = 1.0
+            Gs = G[ok] / (norms[:, :, None] * norms[:, None, :])
+            c = np.einsum("pcd,pd->pc", np.linalg.pinv(Gs, rcond=1e-13, hermitian=True), b[ok] / norms) / norms
+            v = np.einsum("pbc,pc->pb", W[ok], c)
+            ssr = np.zeros(int(ok.sum()))
+            for r, (B, (_, _, _, _, yr)) in enumerate(zip(bases, pre, strict=True)):
+                res = yr[None, :] - v[:, r * nb: (r + 1) * nb] @ B
+                ssr += np.einsum("pk,pk->p", res, res)
+            out[a, ok] = ssr
+        return out
 
     def _grid_theta(self, pole_pt: tuple[float, ...], td: float) -> np.ndarray:
         th = np.zeros(self.n_struct)
@@ -555,7 +662,7 @@ def fit_joint(records: Sequence[tuple[np.ndarray, np.ndarray]], ts_s: float | No
     ``record_offsets``, ``record_x0``, ``record_fit_percent`` and ``record_residuals`` are per
     record, ``offset``/``x0``/``residual`` those of the first record.
     """
-    s = Structure.parse(structure)
+    s = ModelStructure.parse(structure)
     if initial not in _INITIAL:
         raise IdentDataError(f"initial = {initial!r} is not allowed: expected one of {_INITIAL}",
                              reason="bad_argument", field="initial")
@@ -787,7 +894,8 @@ def _robust_covariance(J: np.ndarray, e: np.ndarray, sizes: list[int], cov_s: np
     ``S = sum_l w_l sum_k (e_k J_k)^T (e_{k+l} J_{k+l})`` within each record, ``w_l = 1 - l/(L+1)``;
     the lag ``L`` is three times the first lag at which the residual autocorrelation enters its
     99 % band (capped at N/10), so for white residuals it is a few samples and the result equals
-    the usual ``sigma^2 (J^T J)^-1`` up to estimation noise. Cross-correlations via FFT.
+    the usual ``sigma^2 (J^T J)^-1`` up to estimation noise. The weighted lag sum is one correlation
+    of each column of ``e J`` with the weights (``scipy.signal.convolve``: direct or FFT, as is faster).
     """
     p = J.shape[1]
     S = np.zeros((p, p))
@@ -808,11 +916,11 @@ def _robust_covariance(J: np.ndarray, e: np.ndarray, sizes: list[int], cov_s: np
         L = int(min(max(3 * tau, 1), n // 10))
         lag_used = max(lag_used, L)
         G = er[:, None] * Jr
-        F = np.fft.rfft(G, nfft, axis=0)
-        C = np.fft.irfft(np.conj(F)[:, :, None] * F[:, None, :], nfft, axis=0)[: L + 1]  # C[l] = sum G_k^T G_{k+l}
         w = 1.0 - np.arange(L + 1) / (L + 1.0)
-        Sr = np.tensordot(w, C, axes=(0, 0))
-        S += Sr + Sr.T - C[0]
+        # sum_l w_l C[l] = G^T H with H_k = sum_l w_l G_{k+l}: one correlation per column
+        H = convolve(G, w[::-1, None], mode="full")[L: L + n]
+        Sr = G.T @ H
+        S += Sr + Sr.T - G.T @ G
     cov = cov_s @ S @ cov_s / np.outer(norms, norms)
     return cov, lag_used
 

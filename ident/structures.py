@@ -43,7 +43,7 @@ _LETTERS = frozenset("DZU")
 
 
 @dataclass(frozen=True)
-class Structure:
+class ModelStructure:
     """A parsed process-model structure name (``P2D`` -> order 2, delay)."""
 
     name: str
@@ -53,13 +53,13 @@ class Structure:
     underdamped: bool
 
     @classmethod
-    def parse(cls, name: str) -> Structure:
+    def parse(cls, name: str) -> ModelStructure:
         """Parse ``P1``, ``P2``, ``P2D``, ``P2Z``, ``P2DZ``, ``P2U``, ``P1D``, ... (case-insensitive).
 
         Raises:
             IdentDataError: an unknown structure (``reason='bad_argument'``, ``field='structure'``).
         """
-        if isinstance(name, Structure):
+        if isinstance(name, ModelStructure):
             return name
         text = str(name).upper()
         allowed = "P1, P2 followed by any of D, Z, U (U and Z need P2), e.g. P2, P2D, P2Z, P2DZ, P2U, P1D"
@@ -86,7 +86,7 @@ class Structure:
         return ("wn_rad_s", "zeta") if self.underdamped else ("t1_s", "t2_s")
 
 
-def denominator(structure: Structure, poles: dict[str, float]) -> np.ndarray:
+def denominator(structure: ModelStructure, poles: dict[str, float]) -> np.ndarray:
     """Continuous denominator coefficients (descending powers of s, constant term 1)."""
     if structure.order == 1:
         return np.array([poles["t1_s"], 1.0])
@@ -236,7 +236,7 @@ def _shift(u: np.ndarray, d: int) -> np.ndarray:
     return out
 
 
-def discretise(num: np.ndarray, den: np.ndarray, ts_s: float, td_s: float = 0.0) -> DiscreteModel:
+def discretise_zoh(num: np.ndarray, den: np.ndarray, ts_s: float, td_s: float = 0.0) -> DiscreteModel:
     """Exact ZOH discretisation of ``num/den * exp(-td_s s)`` at ``ts_s`` (see module docstring)."""
     A, b = observable_ss(num, den)
     if td_s < 0.0 or not np.isfinite(td_s):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from workbench.ident import (
-    Structure,
+    ModelStructure,
     check_consistency,
     crb_p2,
-    discretise,
+    discretise_zoh,
     fit_p2,
     frf_prbs,
     prbs_input,
@@ -68,8 +68,8 @@ def test_frf_noise_free_equals_discrete_model(ref_sim):
     y = ref_sim(3.0, 0.05, 0.4, u, TS, offset=1.0)
     f = frf_prbs(u, y, TS, P)
     assert f.n_periods_used == 3
-    den = denominator(Structure.parse("P2"), {"t1_s": 0.05, "t2_s": 0.4})
-    g = discretise(numerator(3.0), den, TS).frequency_response(f.omega_rad_s)
+    den = denominator(ModelStructure.parse("P2"), {"t1_s": 0.05, "t2_s": 0.4})
+    g = discretise_zoh(numerator(3.0), den, TS).frequency_response(f.omega_rad_s)
     # what is left of the start-up transient after one discarded period: exp(-6.3 / 0.4) ~ 1.5e-7
     assert np.max(np.abs(g - f.g)) < 1e-6 * np.max(np.abs(g))
     # the bit-hold nulls (multiples of 63 lines) are dropped

@@ -74,19 +74,19 @@ def test_initial_zero_vs_estimate(ref_sim, short_prbs):
 
 def test_delay_and_zero_structures(ref_sim, prbs):
     """P2D recovers a fractional delay; P2Z recovers a zero; AIC prefers the true structure."""
-    from workbench.ident import Structure, discretise
+    from workbench.ident import ModelStructure, discretise_zoh
     from workbench.ident.structures import denominator, numerator
 
     u = prbs(6, 10, 3) - 0.45
     ts = 0.05
     rng = np.random.default_rng(3)
-    den = denominator(Structure.parse("P2"), {"t1_s": 0.2, "t2_s": 1.3})
-    y = discretise(numerator(1.5), den, ts, 0.17).forced(u) + 0.002 * rng.standard_normal(u.size)
+    den = denominator(ModelStructure.parse("P2"), {"t1_s": 0.2, "t2_s": 1.3})
+    y = discretise_zoh(numerator(1.5), den, ts, 0.17).forced(u) + 0.002 * rng.standard_normal(u.size)
     md = fit_p2(u, y, ts, structure="P2D", max_delay_s=0.5)
     assert abs(md.td_s - 0.17) < 5 * md.std["td_s"] + 1e-4
     m2 = fit_p2(u, y, ts, structure="P2")
     assert select_structure([m2, md]) is md
-    yz = discretise(numerator(1.5, 0.6, True), den, ts).forced(u) + 0.002 * rng.standard_normal(u.size)
+    yz = discretise_zoh(numerator(1.5, 0.6, True), den, ts).forced(u) + 0.002 * rng.standard_normal(u.size)
     mz = fit_p2(u, yz, ts, structure="P2Z")
     assert abs(mz.tz_s - 0.6) < 5 * mz.std["tz_s"] + 1e-4
     assert mz.aic < fit_p2(u, yz, ts, structure="P2").aic
@@ -139,10 +139,10 @@ def test_model_object(ref_sim, short_prbs):
 
 def test_delay_to_tf_pade(ref_sim, short_prbs):
     u = short_prbs
-    from workbench.ident import Structure, discretise
+    from workbench.ident import ModelStructure, discretise_zoh
     from workbench.ident.structures import denominator, numerator
 
-    y = discretise(numerator(2.0), denominator(Structure.parse("P2"), {"t1_s": 0.1, "t2_s": 1.0}), TS,
+    y = discretise_zoh(numerator(2.0), denominator(ModelStructure.parse("P2"), {"t1_s": 0.1, "t2_s": 1.0}), TS,
                    0.05).forced(u) + 1e-3 * np.random.default_rng(0).standard_normal(u.size)
     m = fit_p2(u, y, TS, structure="P2D")
     tf3 = m.to_tf(pade_order=3)
