@@ -315,6 +315,8 @@ class _Problem:
         hi += [np.inf] * (1 + self.R * self.n_per)
         self.lower = np.array(lo)
         self.upper = np.array(hi)
+        self._parts_cache: tuple[bytes, list[tuple[np.ndarray, np.ndarray | None]]] | None = None
+        self._free_cache: dict[tuple[tuple[str, float], ...], list[np.ndarray | None]] = {}
 
     # structural parameters -> (poles dict, tz, td)
     def natural(self, th: np.ndarray) -> tuple[dict[str, float], float, float]:
@@ -332,14 +334,26 @@ class _Problem:
         return poles, float(tz), float(td)
 
     def parts(self, th: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        """Per record: unit-gain forced response g_r and free basis F_r (or None)."""
+        """Per record: unit-gain forced response g_r and free basis F_r (or None).
+
+        The last result is kept (``least_squares`` asks for the Jacobian at the point whose residual
+        it has just evaluated), and so are the last few free bases, which do not depend on ``tz_s`` (a
+        difference step in it reuses them; ``td_s`` changes ``Phi`` by rounding, so it is part of the key).
+        """
+        key = np.asarray(th, dtype=float).tobytes()
+        if self._parts_cache is not None and self._parts_cache[0] == key:
+            return self._parts_cache[1]
         poles, tz, td = self.natural(th)
         dm = discretise_zoh(numerator(1.0, tz, self.s.zero), denominator(self.s, poles), self.ts_s, td)
-        out = []
-        for u, _ in self.records:
-            g = dm.forced(u)
-            F = dm.free_basis(u.size) if self.n_x0 else None
-            out.append((g, F))
+        pole_key = (*sorted(poles.items()), ("td_s", td))
+        frees = self._free_cache.get(pole_key)
+        if frees is None:
+            frees = [dm.free_basis(u.size) if self.n_x0 else None for u, _ in self.records]
+            if len(self._free_cache) >= 4:
+                self._free_cache.pop(next(iter(self._free_cache)))
+            self._free_cache[pole_key] = frees
+        out = [(dm.forced(u), F) for (u, _), F in zip(self.records, frees, strict=True)]
+        self._parts_cache = (key, out)
         return out
 
     def predict(self, theta: np.ndarray, parts=None) -> np.ndarray:
