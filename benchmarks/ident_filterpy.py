@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.ident import discretise_zoh, fit_p2, prbs_input, smooth_force, steady_state_x0, track_plant
+from workbench.ident import discretise_zoh, fit_p2, smooth_force, steady_state_x0, track_plant
 from workbench.ident.structures import ModelStructure, denominator, numerator
+from workbench.rig.signals import prbs
 
 TS = 0.01
 K, T1 = 1.1e4, 0.13
@@ -49,7 +50,7 @@ def switch_force(u: np.ndarray, t2a: float, t2b: float, n_sw: int) -> np.ndarray
 
 
 def part_a(seeds: int) -> dict:
-    u = prbs_input(amplitude=0.02, ts_s=TS)
+    u = prbs(amplitude=0.02, ts_s=TS)
     t2 = 6.8
     y0 = clean_force(u, t2)
     noise = 100.0
@@ -88,7 +89,7 @@ def part_a(seeds: int) -> dict:
 
 
 def part_b(seeds: int) -> dict:
-    u = prbs_input(ts_s=TS)
+    u = prbs(ts_s=TS)
     n_sw = u.size // 2
     t_sw = n_sw * TS
     out: dict = {"change_time_s": t_sw, "switch": [], "constant": {}}

@@ -27,8 +27,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from workbench.ident import crb_p2, discretise_zoh, fit_p2, prbs_input, steady_state_x0  # noqa: E402
+from workbench.ident import crb_p2, discretise_zoh, fit_p2, steady_state_x0  # noqa: E402
 from workbench.ident.structures import ModelStructure, denominator, numerator  # noqa: E402
+from workbench.rig.signals import prbs  # noqa: E402
 
 TS_S = 0.01
 NOISE_N = 2.0
@@ -42,7 +43,7 @@ CASES = {"k30_t2_11.3": 11.3, "k75_t2_4.5": 4.5}
 
 
 def simulate(t2_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    u = prbs_input(ts_s=TS_S)
+    u = prbs(ts_s=TS_S)
     dm = discretise_zoh(numerator(K), denominator(ModelStructure.parse("P2"), {"t1_s": T1_S, "t2_s": t2_s}), TS_S)
     y0 = dm.forced(u) + dm.free(steady_state_x0(K, T1_S, t2_s, 0.45), u.size)
     rng = np.random.default_rng(seed)

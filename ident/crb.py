@@ -1,5 +1,8 @@
 """Cramér–Rao bound of a process-model fit, and a preview of a planned PRBS experiment.
 
+The library does not generate excitations: the caller passes the planned input (the workbench
+uses ``workbench.rig.signals.prbs``).
+
 For output error ``y = y_hat(theta) + e`` with white Gaussian ``e`` of standard deviation
 ``noise_std``, the Fisher information is ``J^T J / noise_std^2`` with ``J = d y_hat / d theta``
 (the same model, parameters and nuisance parameters — offset, initial state — as the fitter),
@@ -12,8 +15,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import max_len_seq
 
+from .checks import check_signal
 from .errors import IdentDataError
 from .process import _Problem
 from .structures import ModelStructure
@@ -114,24 +117,6 @@ def steady_state_x0(k: float, t1_s: float, t2_s: float, u0: float) -> np.ndarray
     return np.array([x1, (1.0 / t1_s + 1.0 / t2_s) * x1])
 
 
-def prbs_input(*, n_bits: int = 8, bit_period_s: float = 0.3, n_periods: int = 3, amplitude: float = 0.5,
-               offset: float = 0.45, ts_s: float = 0.01) -> np.ndarray:
-    """A periodic maximum-length PRBS ``offset +/- amplitude`` (``scipy.signal.max_len_seq``).
-
-    The bit period is rounded to a whole number of samples. Length ``n_periods (2^n_bits - 1)
-    bit_samples``.
-    """
-    if not 3 <= n_bits <= 16:
-        raise IdentDataError(f"n_bits = {n_bits!r} is not allowed: expected 3..16", reason="bad_argument",
-                             field="n_bits")
-    bit = int(round(bit_period_s / ts_s))
-    if bit < 1 or n_periods < 1:
-        raise IdentDataError(f"bit_period_s = {bit_period_s!r} s and n_periods = {n_periods!r} give no samples",
-                             reason="bad_argument", field="bit_period_s")
-    seq = max_len_seq(n_bits)[0].astype(float) * 2.0 - 1.0
-    return offset + amplitude * np.repeat(np.tile(seq, n_periods), bit)
-
-
 @dataclass(frozen=True)
 class PrbsPreview:
     """Expected 1-sd of each parameter for a planned PRBS, before running it."""
@@ -152,24 +137,44 @@ class PrbsPreview:
         return self.crb.relative_std
 
 
-def preview_prbs(prior: tuple[float, float, float, float], *, n_bits: int = 8, bit_period_s: float = 0.3,
-                 n_periods: int = 3, amplitude: float = 0.5, offset: float = 0.45, ts_s: float = 0.01,
-                 initial: str = "estimate") -> PrbsPreview:
-    """Cramér–Rao preview of a planned PRBS from a prior ``(k, t1_s, t2_s, noise_std)``.
+def preview_prbs(prior: tuple[float, float, float, float], u: np.ndarray, ts_s: float, *, bit_period_s: float,
+                 period_bits: int, u_rest: float | None = None, initial: str = "estimate") -> PrbsPreview:
+    """Cramér–Rao preview of a planned PRBS ``u`` from a prior ``(k, t1_s, t2_s, noise_std)``.
 
-    The record is assumed to start at rest at the steady state of ``offset`` (its initial state
-    estimated by the fitter). Warns when ``1/T2`` lies below the lowest PRBS line
-    ``2 pi / (N_seq Tb)``, when the bit period is outside 2-4 times T1, and when there are fewer
-    than 3 periods.
+    The excitation comes from the caller (the workbench uses ``workbench.rig.signals.prbs``);
+    ``bit_period_s`` (Tb) and ``period_bits`` (bits per sequence period, ``2^n_bits - 1``)
+    describe it. The record is assumed to start at rest at the steady state of ``u_rest``
+    (default: the middle of the input range, the offset of a two-level PRBS), its initial state
+    estimated by the fitter. Warns when ``1/T2`` lies below the lowest PRBS line
+    ``2 pi / (N_seq Tb)``, when the bit period is outside 2-4 times T1, when there are fewer than
+    3 periods and when a sequence period is shorter than 10 T2.
+
+    Raises:
+        IdentDataError: a bit period that is not a positive multiple of ``ts_s``, fewer than one
+            bit per period, or an input that is not a whole number of sequence periods long.
     """
     k, t1, t2, noise = (float(v) for v in prior)
     t1, t2 = min(t1, t2), max(t1, t2)
-    u = prbs_input(n_bits=n_bits, bit_period_s=bit_period_s, n_periods=n_periods, amplitude=amplitude,
-                   offset=offset, ts_s=ts_s)
-    x0 = steady_state_x0(k, t1, t2, offset)
+    u = check_signal("u", u)
+    if not (np.isfinite(ts_s) and ts_s > 0):
+        raise IdentDataError(f"ts_s = {ts_s!r} s is not allowed: expected > 0", reason="bad_argument", field="ts_s")
+    bit = int(round(bit_period_s / ts_s))
+    if bit < 1 or abs(bit * ts_s - bit_period_s) > 1e-9 * bit_period_s:
+        raise IdentDataError(f"bit_period_s = {bit_period_s!r} s is not allowed: expected a positive multiple of"
+                             f" ts_s = {ts_s!r} s", reason="bad_argument", field="bit_period_s")
+    if isinstance(period_bits, bool) or not isinstance(period_bits, int | np.integer) or period_bits < 1:
+        raise IdentDataError(f"period_bits = {period_bits!r} is not allowed: expected an integer >= 1",
+                             reason="bad_argument", field="period_bits")
+    period_samples = int(period_bits) * bit
+    n_periods, rest = divmod(u.size, period_samples)
+    if n_periods < 1 or rest:
+        raise IdentDataError(f"u has {u.size} samples, not a whole number of sequence periods of"
+                             f" {period_bits} bits x {bit} samples", reason="shape", field="u")
+    u0 = 0.5 * (float(np.min(u)) + float(np.max(u))) if u_rest is None else float(u_rest)
+    x0 = steady_state_x0(k, t1, t2, u0)
     crb = crb_p2(u, ts_s, k, t1, t2, noise, initial=initial, x0=x0)
-    n_seq = 2**n_bits - 1
-    tb = round(bit_period_s / ts_s) * ts_s
+    n_seq = int(period_bits)
+    tb = bit * ts_s
     w_low = 2.0 * math.pi / (n_seq * tb)
     w_high = 2.0 * math.pi / tb * 0.44  # the PRBS spectrum is 3 dB down at about 0.44 / Tb Hz
     warns = []

@@ -169,9 +169,9 @@ class Family:
             out[n] = (float(max(lo, 1e-12 if n != "k" else lo)), float(hi))
         return out
 
-    def aggregate(self) -> list[dict[str, float]]:
+    def aggregate(self) -> list[dict[str, float | str]]:
         """Per member the (K, T1+T2, T1 T2) description with 1-sd values."""
-        rows = []
+        rows: list[dict[str, float | str]] = []
         for m in self.members:
             d = m.model.derived
             rows.append({"label": m.label, "k": m.model.k, "k_std": m.model.std["k"],
@@ -202,20 +202,21 @@ class Family:
             mean = self.merge().mean
             return (float(mean[0]), float(mean[1]), float(mean[2]))
         env = self.envelope()
-        return tuple(0.5 * (env[n][0] + env[n][1]) for n in _KT)  # type: ignore[return-value]
+        k, t1, t2 = (0.5 * (env[n][0] + env[n][1]) for n in _KT)
+        return (k, t1, t2)
 
     def nominal_tf(self) -> control.TransferFunction:
         return p2_tf(*self.nominal_params())
 
-    def samples(self) -> list[dict[str, object]]:
+    def samples(self) -> list[dict[str, float | str]]:
         """The plant set design needs: box corners, points along the box edges (``n_edge`` per edge,
         corners included once), and each experiment's model. Each item has ``k``, ``t1_s``,
         ``t2_s`` and ``kind`` (``corner``/``edge``/``experiment``) and ``label``."""
         env = self.envelope()
         axes = [env[n] for n in _KT]
-        pts: dict[tuple[float, float, float], dict[str, object]] = {}
+        pts: dict[tuple[float, float, float], dict[str, float | str]] = {}
         for c in itertools.product(*[(lo, hi) for lo, hi in axes]):
-            pts[c] = {"k": c[0], "t1_s": c[1], "t2_s": c[2], "kind": "corner", "label": "corner"}
+            pts[(c[0], c[1], c[2])] = {"k": c[0], "t1_s": c[1], "t2_s": c[2], "kind": "corner", "label": "corner"}
         for axis in range(3):
             others = [i for i in range(3) if i != axis]
             lo, hi = axes[axis]
@@ -233,7 +234,7 @@ class Family:
         return out
 
     def sample_tfs(self) -> list[control.TransferFunction]:
-        return [p2_tf(p["k"], p["t1_s"], p["t2_s"]) for p in self.samples()]  # type: ignore[arg-type]
+        return [p2_tf(float(p["k"]), float(p["t1_s"]), float(p["t2_s"])) for p in self.samples()]
 
     # --- serialisation ------------------------------------------------------------------------
     def to_dict(self) -> dict:

@@ -223,7 +223,7 @@ class ProcessModel:
     @classmethod
     def from_dict(cls, d: dict) -> ProcessModel:
         """Inverse of :meth:`to_dict`."""
-        def f(v: object) -> float:
+        def f(v: float | str | None) -> float:
             return float("nan") if v is None else float(v)
         return cls(
             structure=d["structure"], k=f(d["k"]), t1_s=f(d["t1_s"]), t2_s=f(d["t2_s"]), td_s=f(d["td_s"]),
@@ -243,15 +243,6 @@ class ProcessModel:
             record_residuals=tuple(ResidualTest.from_dict(r) for r in d["record_residuals"]),
             nfev=int(d["nfev"]), label=d.get("label", ""), meta={k: f(v) for k, v in d.get("meta", {}).items()},
             std_robust={k: f(v) for k, v in d.get("std_robust", {}).items()})
-
-    def kt_vector(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(k, t1_s, t2_s)`` and its 3x3 covariance (real-pole structures)."""
-        names = ("k", "t1_s", "t2_s")
-        idx = [self.param_names.index(n) for n in names if n in self.param_names]
-        if len(idx) != 3:
-            raise IdentDataError(f"structure {self.structure} has no (k, t1_s, t2_s) parameters",
-                                 reason="bad_argument", field="structure")
-        return np.array([self.k, self.t1_s, self.t2_s]), self.covariance[np.ix_(idx, idx)]
 
 
 def _forced_unit(dm: DiscreteModel, model: ProcessModel, u: np.ndarray) -> np.ndarray:
@@ -687,18 +678,19 @@ def fit_joint(records: Sequence[tuple[np.ndarray, np.ndarray]], ts_s: float | No
         raise IdentDataError("no records given", reason="too_short", field="records")
     n_par_est = 4 + s.order * 2
     checked = []
+    ts_common = ts_s
     for r, rec in enumerate(records):
         u_r, y_r = rec
         tr = None if t_s is None else t_s[r]
         u_r, y_r, ts_r = check_record(u_r, y_r, ts_s, tr, n_params=n_par_est,
                                       label=f"record {r}" if len(records) > 1 else "")
-        if ts_s is None:
-            ts_s = ts_r
-        elif abs(ts_r - ts_s) > 1e-9 * ts_s:
-            raise IdentDataError(f"record {r} has sample period {ts_r} s, expected {ts_s} s",
+        if ts_common is None:
+            ts_common = ts_r
+        elif abs(ts_r - ts_common) > 1e-9 * ts_common:
+            raise IdentDataError(f"record {r} has sample period {ts_r} s, expected {ts_common} s",
                                  reason="non_uniform_time", field="t_s")
         checked.append((u_r, y_r))
-    ts_s = float(ts_s)
+    ts_s = float(ts_r if ts_common is None else ts_common)
     n_min = min(u.size for u, _ in checked)
     if s.delay:
         if max_delay_s is None:
@@ -812,7 +804,7 @@ def _build_model(prob: _Problem, theta: np.ndarray, nfev: int, max_lag: int, lab
         iw, iz = names.index("wn_rad_s"), names.index("zeta")
         g = np.zeros(len(names))
         g[iw], g[iz] = -2.0 * zeta / wn**2, 2.0 / wn
-        derived["t_sum_s_std"] = float(np.sqrt(max(g @ cov @ g, 0.0)))
+        derived["t_sum_s_std"] = float(np.sqrt(max(float(g @ cov @ g), 0.0)))
         derived["t_prod_s2_std"] = float(2.0 / wn**3 * std["wn_rad_s"])
     elif s.order == 2:
         wn = 1.0 / math.sqrt(t1 * t2)
@@ -825,9 +817,9 @@ def _build_model(prob: _Problem, theta: np.ndarray, nfev: int, max_lag: int, lab
         gd = np.zeros(len(names))
         gd[i1], gd[i2] = -1.0, 1.0
         derived.update(t_sum_s=t1 + t2, t_prod_s2=t1 * t2,
-                       t_sum_s_std=float(np.sqrt(max(gs @ cov @ gs, 0.0))),
-                       t_prod_s2_std=float(np.sqrt(max(gp @ cov @ gp, 0.0))))
-        sd_diff = float(np.sqrt(max(gd @ cov @ gd, 0.0)))
+                       t_sum_s_std=float(np.sqrt(max(float(gs @ cov @ gs), 0.0))),
+                       t_prod_s2_std=float(np.sqrt(max(float(gp @ cov @ gp), 0.0))))
+        sd_diff = float(np.sqrt(max(float(gd @ cov @ gd), 0.0)))
         corr = cov[i1, i2] / (std["t1_s"] * std["t2_s"]) if std["t1_s"] * std["t2_s"] > 0 else 0.0
         derived["corr_t1_t2"] = float(corr)
         if (t2 - t1) < 2.0 * sd_diff or t2 / t1 < 1.15:

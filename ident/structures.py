@@ -78,13 +78,6 @@ class ModelStructure:
         canon = f"P{order}" + ("D" if "D" in letters else "") + ("Z" if zero else "") + ("U" if under else "")
         return cls(name=canon, order=order, delay="D" in letters, zero=zero, underdamped=under)
 
-    @property
-    def pole_names(self) -> tuple[str, ...]:
-        """Names of the pole parameters in natural units."""
-        if self.order == 1:
-            return ("t1_s",)
-        return ("wn_rad_s", "zeta") if self.underdamped else ("t1_s", "t2_s")
-
 
 def denominator(structure: ModelStructure, poles: dict[str, float]) -> np.ndarray:
     """Continuous denominator coefficients (descending powers of s, constant term 1)."""
@@ -256,7 +249,7 @@ def discretise_zoh(num: np.ndarray, den: np.ndarray, ts_s: float, td_s: float = 
         phi = ea @ eb
         g1 = ea @ gt
     den = np.asarray(den, dtype=float)
-    real = None
+    real: tuple[float, ...] | None = None
     if den.size == 2:
         real = (float(np.exp(-ts_s * den[1] / den[0])),)
     elif den.size == 3:

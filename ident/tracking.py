@@ -66,15 +66,15 @@ def smooth_force(y: np.ndarray, ts_s: float, *, meas_std: float, rate_noise_psd:
 
     if rate_noise_psd is None:
         scale = float(np.var(np.diff(y, 2))) / ts_s**3 + 1e-300
-        best = None
+        best: tuple[float, float] | None = None
         for q in scale * np.logspace(-9, 0, 10):
             _, mu, cov, mu_p, cov_p = run(q)
             nu = y - mu_p[:, 0]
             S = cov_p[:, 0, 0] + meas_std**2
             ll = -0.5 * float(np.sum(np.log(2 * np.pi * S[10:]) + nu[10:] ** 2 / S[10:]))
             if best is None or ll > best[0]:
-                best = (ll, q)
-        rate_noise_psd = best[1]
+                best = (ll, float(q))
+        rate_noise_psd = scale if best is None else best[1]
     kf, mu, cov, _, _ = run(float(rate_noise_psd))
     xs, ps, _, _ = kf.rts_smoother(mu, cov)
     return SmoothedForce(filtered=mu[:, 0].copy(), smoothed=xs[:, 0].copy(), smoothed_std=np.sqrt(ps[:, 0, 0]),

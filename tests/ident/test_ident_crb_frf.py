@@ -12,7 +12,6 @@ from workbench.ident import (
     discretise_zoh,
     fit_p2,
     frf_prbs,
-    prbs_input,
     preview_prbs,
 )
 from workbench.ident.structures import denominator, numerator
@@ -48,22 +47,47 @@ def test_crb_scales_with_noise(prbs):
         assert b.std[n] == pytest.approx(3 * a.std[n], rel=1e-9)
 
 
-def test_preview_warns_when_slow_pole_below_lowest_line():
-    ok = preview_prbs((1.1e4, 0.12, 5.0, 2.0))
+def test_preview_warns_when_slow_pole_below_lowest_line(prbs):
+    u8 = prbs(8, 30, 3)
+    ok = preview_prbs((1.1e4, 0.12, 5.0, 2.0), u8, TS, bit_period_s=0.3, period_bits=255)
     assert not any(w.startswith("slow_pole_below_lowest_line") for w in ok.warnings)
-    low = preview_prbs((1.1e4, 0.12, 20.0, 2.0))
+    low = preview_prbs((1.1e4, 0.12, 20.0, 2.0), u8, TS, bit_period_s=0.3, period_bits=255)
     assert any(w.startswith("slow_pole_below_lowest_line") for w in low.warnings)
     assert low.lowest_line_rad_s == pytest.approx(2 * np.pi / (255 * 0.3))
     # a slower pole is relatively harder to determine with the same test
     assert low.relative_std["t2_s"] > ok.relative_std["t2_s"]
     # a longer sequence helps the slow pole
-    longer = preview_prbs((1.1e4, 0.12, 20.0, 2.0), n_bits=9)
+    longer = preview_prbs((1.1e4, 0.12, 20.0, 2.0), prbs(9, 30, 3), TS, bit_period_s=0.3, period_bits=511)
     assert longer.relative_std["t2_s"] < low.relative_std["t2_s"]
     assert not any(w.startswith("slow_pole_below_lowest_line") for w in longer.warnings)
 
 
-def test_frf_noise_free_equals_discrete_model(ref_sim):
-    u = prbs_input(n_bits=6, bit_period_s=0.1, n_periods=4, ts_s=TS)
+def test_preview_starts_at_rest_at_the_offset_and_checks_the_description(prbs, steady_x0):
+    """The record starts at rest at the PRBS offset (the middle of its two levels): the same bound as
+    crb_p2 with that steady state; a signal that is not whole periods of the description is refused."""
+    from workbench.ident import IdentDataError
+
+    u = prbs(6, 10, 2)
+    p = preview_prbs((2.0, 0.05, 0.5, 0.01), u, TS, bit_period_s=0.1, period_bits=63, u_rest=0.45)
+    ref = crb_p2(u, TS, 2.0, 0.05, 0.5, 0.01, x0=steady_x0(2.0, 0.05, 0.5, 0.45))
+    assert p.std == ref.std
+    # the default rest input is the middle of the two levels (0.45 up to the rounding of 0.45 -/+ 0.5)
+    mid = preview_prbs((2.0, 0.05, 0.5, 0.01), u, TS, bit_period_s=0.1, period_bits=63)
+    for n in ("k", "t1_s", "t2_s"):
+        assert mid.std[n] == pytest.approx(ref.std[n], rel=1e-9)
+    assert p.n_samples == u.size and p.duration_s == pytest.approx(u.size * TS)
+    assert any(w.startswith("few_periods: 2 periods") for w in p.warnings)
+    assert p.lowest_line_rad_s == pytest.approx(2 * np.pi / (63 * 0.1))
+    other = preview_prbs((2.0, 0.05, 0.5, 0.01), u, TS, bit_period_s=0.1, period_bits=63, u_rest=0.0)
+    assert other.std != p.std
+    with pytest.raises(IdentDataError, match="whole number of sequence periods"):
+        preview_prbs((2.0, 0.05, 0.5, 0.01), u[:-1], TS, bit_period_s=0.1, period_bits=63)
+    with pytest.raises(IdentDataError, match="multiple of"):
+        preview_prbs((2.0, 0.05, 0.5, 0.01), u, TS, bit_period_s=0.105, period_bits=63)
+
+
+def test_frf_noise_free_equals_discrete_model(ref_sim, prbs):
+    u = prbs(6, 10, 4)
     P = 63 * 10
     y = ref_sim(3.0, 0.05, 0.4, u, TS, offset=1.0)
     f = frf_prbs(u, y, TS, P)
@@ -78,8 +102,8 @@ def test_frf_noise_free_equals_discrete_model(ref_sim):
     assert np.all(f.coherence > 0.999)
 
 
-def test_consistency_verdicts(ref_sim):
-    u = prbs_input(n_bits=7, bit_period_s=0.1, n_periods=5, ts_s=TS)
+def test_consistency_verdicts(ref_sim, prbs):
+    u = prbs(7, 10, 5)
     P = 127 * 10
     rng = np.random.default_rng(11)
     y = ref_sim(3.0, 0.05, 0.6, u, TS) + 0.01 * rng.standard_normal(u.size)
@@ -92,12 +116,12 @@ def test_consistency_verdicts(ref_sim):
     assert cb.verdict == "inconsistent" and cb.n_exceed > 10 * cb.expected_exceed
 
 
-def test_frf_errors():
+def test_frf_errors(prbs):
     from workbench.ident import IdentDataError
 
-    u = prbs_input(n_bits=5, bit_period_s=0.05, n_periods=2, ts_s=TS)
+    u = prbs(5, 5, 2)
     with pytest.raises(IdentDataError, match="none is left"):
         frf_prbs(u, u, TS, u.size, discard_periods=1)
-    u4 = prbs_input(n_bits=5, bit_period_s=0.05, n_periods=4, ts_s=TS)
+    u4 = prbs(5, 5, 4)
     with pytest.raises(IdentDataError, match="not periodic"):
         frf_prbs(u4, u4, TS, 31 * 5 - 1)

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from workbench.ident import Family, IdentDataError, fit_p2, frf_prbs, merge_models, prbs_input
+from workbench.ident import Family, IdentDataError, fit_p2, frf_prbs, merge_models
 
 TS = 0.01
 
 
 @pytest.fixture(scope="module")
-def u():
-    return prbs_input(n_bits=7, bit_period_s=0.3, n_periods=2, ts_s=TS)
+def u(prbs):
+    return prbs(7, 30, 2)
 
 
 @pytest.fixture(scope="module")

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from workbench.ident import fit_p2, frf_prbs, prbs_input
+from workbench.ident import fit_p2, frf_prbs
 from workbench.pipelines.figures_ident import plot_fit, plot_frequency_responses
 
 
-def test_fit_and_frf_figures(ref_sim):
+def test_fit_and_frf_figures(ref_sim, prbs):
     ts = 0.01
-    u = prbs_input(n_bits=6, bit_period_s=0.1, n_periods=3, ts_s=ts)
+    u = prbs(6, 10, 3)
     models, frfs = [], []
     for i, t2 in enumerate((0.5, 0.3)):
         y = ref_sim(3.0, 0.05, t2, u, ts) + 0.01 * np.random.default_rng(i).standard_normal(u.size)

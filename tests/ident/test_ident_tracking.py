@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from workbench.ident import prbs_input, smooth_force, track_plant
+from workbench.ident import smooth_force, track_plant
 
 TS = 0.01
 K, T1 = 1.1e4, 0.13
@@ -33,8 +33,8 @@ def _sim_switch(u, t2a, t2b, n_switch, seed, noise=2.0):
 
 
 @pytest.fixture(scope="module")
-def u():
-    return prbs_input(ts_s=TS)
+def u(prbs):
+    return prbs(8, 30, 3)
 
 
 def test_midrun_stiffness_change_is_flagged_near_the_change(u):
