@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import convolve, lfilter
+from scipy.signal import fftconvolve, lfilter
 
 from .checks import ResidualTest, check_record, fit_percent, residual_test
 from .errors import IdentDataError, IdentificationError
@@ -901,7 +901,7 @@ def _robust_covariance(J: np.ndarray, e: np.ndarray, sizes: list[int], cov_s: np
     the lag ``L`` is three times the first lag at which the residual autocorrelation enters its
     99 % band (capped at N/10), so for white residuals it is a few samples and the result equals
     the usual ``sigma^2 (J^T J)^-1`` up to estimation noise. The weighted lag sum is one correlation
-    of each column of ``e J`` with the weights (``scipy.signal.convolve``: direct or FFT, as is faster).
+    of each column of ``e J`` with the weights (direct for a few lags, ``fftconvolve`` for many).
     """
     p = J.shape[1]
     S = np.zeros((p, p))
@@ -924,7 +924,12 @@ def _robust_covariance(J: np.ndarray, e: np.ndarray, sizes: list[int], cov_s: np
         G = er[:, None] * Jr
         w = 1.0 - np.arange(L + 1) / (L + 1.0)
         # sum_l w_l C[l] = G^T H with H_k = sum_l w_l G_{k+l}: one correlation per column
-        H = convolve(G, w[::-1, None], mode="full")[L: L + n]
+        if L <= 32:
+            H = G.copy()
+            for lag in range(1, L + 1):
+                H[: n - lag] += w[lag] * G[lag:]
+        else:
+            H = fftconvolve(G, w[::-1, None], mode="full", axes=0)[L: L + n]
         Sr = G.T @ H
         S += Sr + Sr.T - G.T @ G
     cov = cov_s @ S @ cov_s / np.outer(norms, norms)

@@ -169,3 +169,28 @@ def test_joint_fit_shares_plant_per_record_states(ref_sim, short_prbs):
     assert mj.std["t2_s"] < min(s.std["t2_s"] for s in singles)
     np.testing.assert_allclose(mj.record_offsets[1] + mj.record_x0[1][0] - mj.record_offsets[0] - mj.record_x0[0][0],
                                150.0, atol=5.0)
+
+
+@pytest.mark.parametrize("ar", [0.0, 0.5, 0.97])
+def test_robust_covariance_equals_the_lag_sum(ar):
+    """The Newey–West covariance (direct for a few lags, FFT for many) equals the Bartlett-weighted
+    sum of lagged cross products written out."""
+    from scipy.signal import lfilter
+
+    from workbench.ident.process import _robust_covariance
+
+    rng = np.random.default_rng(0)
+    n, p = 5000, 5
+    J = rng.standard_normal((n, p))
+    norms = np.linalg.norm(J, axis=0)
+    e = lfilter([1.0], [1.0, -ar], rng.standard_normal(n))
+    cov_s = np.linalg.inv((J / norms).T @ (J / norms))
+    cov, L = _robust_covariance(J, e, [n], cov_s, norms)
+    assert (L <= 32) == (ar < 0.9)
+    G = e[:, None] * (J / norms)
+    S = G.T @ G
+    for lag in range(1, L + 1):
+        C = G[: n - lag].T @ G[lag:]
+        S += (1 - lag / (L + 1)) * (C + C.T)
+    ref = cov_s @ S @ cov_s / np.outer(norms, norms)
+    np.testing.assert_allclose(cov, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
