@@ -505,8 +505,10 @@ class _Problem:
         free response spans ``{lam1^k, lam2^k}``, the same least-squares column space as the
         observable-form basis. So every design matrix is ``B W_p`` with one base ``B`` per record
         (the ``h_T``, the ``lam_T^k`` and a constant; one first-order filter per time constant) and
-        sparse weights ``W_p``: the scaled normal equations come from ``B^T B`` and are solved with
-        the cut-off of :func:`_linear_ls`, the residual ``y - B W_p c_p`` is computed explicitly.
+        sparse weights ``W_p``. With ``B = Q R`` (the R of ``[B y]``, Q never formed), the SSR is
+        ``||y - Q Q^T y||^2`` (once per delay) plus the least-squares residual of ``Q^T y`` on ``R W_p`` (a problem with 2 n_grid + 1 rows per
+        record), solved like :func:`_linear_ls` (scaled normal equations, the same cut-off) and its
+        residual computed explicitly.
         """
         ts = self.ts_s
         n_t = n_grid
@@ -553,33 +555,32 @@ class _Problem:
             row += ix.size
         out = np.full((len(delays), n_pts), np.inf)
         for a, d in enumerate(delays):
-            M = np.zeros((self.R * nb, self.R * nb))
-            by = np.zeros(self.R * nb)
-            bases = []
+            Rb = np.zeros((self.R * nb, self.R * nb))
+            z = np.zeros(self.R * nb)
+            perp = 0.0
             for r, (u0, h0, powers, ix, yr) in enumerate(pre):
-                B = np.empty((nb, ix.size))
-                B[:n_t] = u0 * (1.0 - powers) + h0[:, d_max + ix - d]
-                B[n_t: 2 * n_t] = powers
-                B[2 * n_t] = 1.0
+                B = np.empty((ix.size, nb + 1))
+                B[:, :n_t] = (u0 * (1.0 - powers) + h0[:, d_max + ix - d]).T
+                B[:, n_t: 2 * n_t] = powers.T
+                B[:, 2 * n_t] = 1.0
+                B[:, nb] = yr
+                if not np.all(np.isfinite(B)):
+                    break
+                R = np.linalg.qr(B, mode="r")  # [B y] = Q [[R, Q^T y], [0, +/-||y - Q Q^T y||]]
                 sl = slice(r * nb, (r + 1) * nb)
-                M[sl, sl] = B @ B.T
-                by[sl] = B @ yr
-                bases.append(B)
-            G = np.transpose(W, (0, 2, 1)) @ (M @ W)
-            b = np.einsum("pbc,b->pc", W, by)
-            ok = np.all(np.isfinite(G), axis=(1, 2)) & np.all(np.isfinite(b), axis=1)
-            if not np.any(ok):
-                continue
-            norms = np.sqrt(np.clip(np.einsum("pcc->pc", G[ok]), 0.0, None))
-            norms[norms == 0.0] = 1.0
-            Gs = G[ok] / (norms[:, :, None] * norms[:, None, :])
-            c = np.einsum("pcd,pd->pc", np.linalg.pinv(Gs, rcond=1e-13, hermitian=True), b[ok] / norms) / norms
-            v = np.einsum("pbc,pc->pb", W[ok], c)
-            ssr = np.zeros(int(ok.sum()))
-            for r, (B, (_, _, _, _, yr)) in enumerate(zip(bases, pre, strict=True)):
-                res = yr[None, :] - v[:, r * nb: (r + 1) * nb] @ B
-                ssr += np.einsum("pk,pk->p", res, res)
-            out[a, ok] = ssr
+                Rb[sl, sl] = R[:nb, :nb]
+                z[sl] = R[:nb, nb]
+                perp += float(R[nb, nb] ** 2)
+            else:
+                A = Rb @ W  # (points, R nb, columns): the design matrices in the base's orthonormal coordinates
+                G = np.transpose(A, (0, 2, 1)) @ A
+                norms = np.sqrt(np.einsum("pcc->pc", G))
+                norms[norms == 0.0] = 1.0
+                Gs = G / (norms[:, :, None] * norms[:, None, :])
+                bs = np.einsum("pkc,k->pc", A, z) / norms
+                c = np.einsum("pcd,pd->pc", np.linalg.pinv(Gs, rcond=1e-13, hermitian=True), bs) / norms
+                res = z[None, :] - np.einsum("pkc,pc->pk", A, c)
+                out[a] = perp + np.einsum("pk,pk->p", res, res)
         return out
 
     def _grid_theta(self, pole_pt: tuple[float, ...], td: float) -> np.ndarray:
