@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
+from scipy.linalg import qr
 from scipy.optimize import least_squares
 from scipy.signal import fftconvolve, lfilter
 
@@ -566,7 +567,7 @@ class _Problem:
                 B[:, nb] = yr
                 if not np.all(np.isfinite(B)):
                     break
-                R = np.linalg.qr(B, mode="r")  # [B y] = Q [[R, Q^T y], [0, +/-||y - Q Q^T y||]]
+                R = qr(B, mode="r", overwrite_a=True, check_finite=False)[0]  # [B y] = Q [[R, Q^T y], [0, +/-||y - Q Q^T y||]]
                 sl = slice(r * nb, (r + 1) * nb)
                 Rb[sl, sl] = R[:nb, :nb]
                 z[sl] = R[:nb, nb]
