@@ -194,3 +194,27 @@ def test_robust_covariance_equals_the_lag_sum(ar):
         S += (1 - lag / (L + 1)) * (C + C.T)
     ref = cov_s @ S @ cov_s / np.outer(norms, norms)
     np.testing.assert_allclose(cov, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize(("structure", "initial", "n_records"),
+                         [("P2", "estimate", 1), ("P2Z", "estimate", 2), ("P1D", "zero", 1), ("P2D", "estimate", 2)])
+def test_vectorised_grid_equals_point_by_point(ref_sim, prbs, structure, initial, n_records):
+    """Every grid SSR of the batched real-pole search equals the one-simulation-per-point value."""
+    from workbench.ident.process import _delay_grid, _Problem
+    from workbench.ident.structures import ModelStructure
+
+    u = prbs(6, 10, 3)
+    rng = np.random.default_rng(7)
+    recs = [(u, ref_sim(2.0, 0.05, 0.6, u, TS, x0=[0.3 * r, 0.0], offset=0.1 * r) + 0.01 * rng.standard_normal(u.size))
+            for r in range(n_records)]
+    s = ModelStructure.parse(structure)
+    prob = _Problem(s, recs, TS, initial, 0.05 if s.delay else 0.0)
+    delays = _delay_grid(5) if s.delay else [0]
+    strides = [max(1, uu.size // 4000) for uu, _ in recs]
+    rows = [np.arange(0, uu.size, st) for (uu, _), st in zip(recs, strides, strict=True)]
+    y_sub = np.concatenate([yy[ix] for (_, yy), ix in zip(recs, rows, strict=True)])
+    fast = prob._grid_ssr_real(8, delays, rows, y_sub)
+    points = prob._pole_points(8)
+    slow = np.array([[prob._grid_point(pp, d, rows, strides, y_sub)[0] for pp in points] for d in delays])
+    np.testing.assert_allclose(fast, slow, rtol=1e-8)
+    assert np.argmin(fast) == np.argmin(slow)
