@@ -74,19 +74,19 @@ def test_initial_zero_vs_estimate(ref_sim, short_prbs):
 
 def test_delay_and_zero_structures(ref_sim, prbs):
     """P2D recovers a fractional delay; P2Z recovers a zero; AIC prefers the true structure."""
-    from workbench.ident import Structure, discretise
+    from workbench.ident import ModelStructure, discretise_zoh
     from workbench.ident.structures import denominator, numerator
 
     u = prbs(6, 10, 3) - 0.45
     ts = 0.05
     rng = np.random.default_rng(3)
-    den = denominator(Structure.parse("P2"), {"t1_s": 0.2, "t2_s": 1.3})
-    y = discretise(numerator(1.5), den, ts, 0.17).forced(u) + 0.002 * rng.standard_normal(u.size)
+    den = denominator(ModelStructure.parse("P2"), {"t1_s": 0.2, "t2_s": 1.3})
+    y = discretise_zoh(numerator(1.5), den, ts, 0.17).forced(u) + 0.002 * rng.standard_normal(u.size)
     md = fit_p2(u, y, ts, structure="P2D", max_delay_s=0.5)
     assert abs(md.td_s - 0.17) < 5 * md.std["td_s"] + 1e-4
     m2 = fit_p2(u, y, ts, structure="P2")
     assert select_structure([m2, md]) is md
-    yz = discretise(numerator(1.5, 0.6, True), den, ts).forced(u) + 0.002 * rng.standard_normal(u.size)
+    yz = discretise_zoh(numerator(1.5, 0.6, True), den, ts).forced(u) + 0.002 * rng.standard_normal(u.size)
     mz = fit_p2(u, yz, ts, structure="P2Z")
     assert abs(mz.tz_s - 0.6) < 5 * mz.std["tz_s"] + 1e-4
     assert mz.aic < fit_p2(u, yz, ts, structure="P2").aic
@@ -139,10 +139,10 @@ def test_model_object(ref_sim, short_prbs):
 
 def test_delay_to_tf_pade(ref_sim, short_prbs):
     u = short_prbs
-    from workbench.ident import Structure, discretise
+    from workbench.ident import ModelStructure, discretise_zoh
     from workbench.ident.structures import denominator, numerator
 
-    y = discretise(numerator(2.0), denominator(Structure.parse("P2"), {"t1_s": 0.1, "t2_s": 1.0}), TS,
+    y = discretise_zoh(numerator(2.0), denominator(ModelStructure.parse("P2"), {"t1_s": 0.1, "t2_s": 1.0}), TS,
                    0.05).forced(u) + 1e-3 * np.random.default_rng(0).standard_normal(u.size)
     m = fit_p2(u, y, TS, structure="P2D")
     tf3 = m.to_tf(pade_order=3)
@@ -169,3 +169,52 @@ def test_joint_fit_shares_plant_per_record_states(ref_sim, short_prbs):
     assert mj.std["t2_s"] < min(s.std["t2_s"] for s in singles)
     np.testing.assert_allclose(mj.record_offsets[1] + mj.record_x0[1][0] - mj.record_offsets[0] - mj.record_x0[0][0],
                                150.0, atol=5.0)
+
+
+@pytest.mark.parametrize("ar", [0.0, 0.5, 0.97])
+def test_robust_covariance_equals_the_lag_sum(ar):
+    """The Newey–West covariance (direct for a few lags, FFT for many) equals the Bartlett-weighted
+    sum of lagged cross products written out."""
+    from scipy.signal import lfilter
+
+    from workbench.ident.process import _robust_covariance
+
+    rng = np.random.default_rng(0)
+    n, p = 5000, 5
+    J = rng.standard_normal((n, p))
+    norms = np.linalg.norm(J, axis=0)
+    e = lfilter([1.0], [1.0, -ar], rng.standard_normal(n))
+    cov_s = np.linalg.inv((J / norms).T @ (J / norms))
+    cov, L = _robust_covariance(J, e, [n], cov_s, norms)
+    assert (L <= 32) == (ar < 0.9)
+    G = e[:, None] * (J / norms)
+    S = G.T @ G
+    for lag in range(1, L + 1):
+        C = G[: n - lag].T @ G[lag:]
+        S += (1 - lag / (L + 1)) * (C + C.T)
+    ref = cov_s @ S @ cov_s / np.outer(norms, norms)
+    np.testing.assert_allclose(cov, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize(("structure", "initial", "n_records"),
+                         [("P2", "estimate", 1), ("P2Z", "estimate", 2), ("P1D", "zero", 1), ("P2D", "estimate", 2)])
+def test_vectorised_grid_equals_point_by_point(ref_sim, prbs, structure, initial, n_records):
+    """Every grid SSR of the batched real-pole search equals the one-simulation-per-point value."""
+    from workbench.ident.process import _delay_grid, _Problem
+    from workbench.ident.structures import ModelStructure
+
+    u = prbs(6, 10, 3)
+    rng = np.random.default_rng(7)
+    recs = [(u, ref_sim(2.0, 0.05, 0.6, u, TS, x0=[0.3 * r, 0.0], offset=0.1 * r) + 0.01 * rng.standard_normal(u.size))
+            for r in range(n_records)]
+    s = ModelStructure.parse(structure)
+    prob = _Problem(s, recs, TS, initial, 0.05 if s.delay else 0.0)
+    delays = _delay_grid(5) if s.delay else [0]
+    strides = [max(1, uu.size // 4000) for uu, _ in recs]
+    rows = [np.arange(0, uu.size, st) for (uu, _), st in zip(recs, strides, strict=True)]
+    y_sub = np.concatenate([yy[ix] for (_, yy), ix in zip(recs, rows, strict=True)])
+    fast = prob._grid_ssr_real(8, delays, rows, y_sub)
+    points = prob._pole_points(8)
+    slow = np.array([[prob._grid_point(pp, d, rows, strides, y_sub)[0] for pp in points] for d in delays])
+    np.testing.assert_allclose(fast, slow, rtol=1e-8)
+    assert np.argmin(fast) == np.argmin(slow)
