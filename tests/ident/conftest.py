@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -55,12 +54,6 @@ def steady_x0():
 
 
 @pytest.fixture(scope="session")
-def shared_dir() -> Path | None:
-    env = os.environ.get("WORKBENCH_SHARED")
-    cands = [Path(env)] if env else []
-    here = Path(__file__).resolve()
-    cands += [here.parents[3] / "shared", Path("/work/shared")]
-    for c in cands:
-        if (c / "data" / "realdata").is_dir():
-            return c
-    return None
+def realdata_dir() -> Path:
+    """The public input/output records shipped with the tests (``tests/data/realdata``, see its README)."""
+    return Path(__file__).resolve().parents[1] / "data" / "realdata"

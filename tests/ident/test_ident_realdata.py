@@ -1,4 +1,4 @@
-"""Public records (shared/data/realdata) through pipelines.records: the structures they call for.
+"""Public records (tests/data/realdata) through pipelines.io.records: the structures they call for.
 
 Dryer: detrended as MATLAB users do (``detrend(z, 0)``: each data set's own means removed,
 estimation = first 500 samples, validation = last 500), initial state estimated in both the fit
@@ -14,10 +14,8 @@ from workbench.pipelines.io.records import read_record
 
 
 @pytest.fixture(scope="module")
-def realdata(shared_dir):
-    if shared_dir is None:
-        pytest.skip("shared/data/realdata not found (set WORKBENCH_SHARED or place shared/ beside the clone)")
-    return shared_dir / "data" / "realdata"
+def realdata(realdata_dir):
+    return realdata_dir
 
 
 def test_dryer_p2d_preferred_and_validates(realdata):

@@ -1,4 +1,4 @@
-"""pipelines.records.read_record: CSV, whitespace .dat, MATLAB .mat, and clear errors."""
+"""pipelines.io.records.read_record: CSV, whitespace .dat, MATLAB .mat, and clear errors."""
 
 from __future__ import annotations
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +15,9 @@ from workbench.pipelines.cli.app import app
 ENV = {"COLUMNS": "250"}
 
 
-def _shared() -> Path:
-    env = os.environ.get("WORKBENCH_SHARED")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parents[2]  # the checkout
-    for cand in (here.parent / "shared", Path("/work/shared")):
-        if cand.is_dir():
-            return cand
-    return here.parent / "shared"
+def _realdata() -> Path:
+    """The public records shipped with the tests (tests/data/realdata)."""
+    return Path(__file__).resolve().parents[1] / "data" / "realdata"
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +72,7 @@ def test_family_and_frf_artefacts(paper_identification):
 
 
 def test_import_external_record_prefers_delay_for_the_dryer(tmp_path):
-    dryer = _shared() / "data" / "realdata" / "dryer.dat"
+    dryer = _realdata() / "dryer.dat"
     if not dryer.is_file():
         pytest.skip(f"real data not found at {dryer}")
     res = CliRunner(env=ENV).invoke(app, ["--store", str(tmp_path), "-q", "identify", "--import", str(dryer),
