@@ -15,3 +15,61 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("workbench", derandomize=True, deadline=None, print_blob=True)
 settings.load_profile("workbench")
+
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import scipy.linalg  # noqa: E402
+from scipy.signal import max_len_seq  # noqa: E402
+
+# --- shared fixtures: an independently written P2 reference simulator, PRBS inputs, real records ---
+
+
+def _prbs(n_bits: int, bit: int, n_periods: int, amp: float = 0.5, off: float = 0.45) -> np.ndarray:
+    seq = max_len_seq(n_bits)[0] * 2.0 - 1.0
+    return off + amp * np.repeat(np.tile(seq, n_periods), bit)
+
+
+def _ref_sim(k, t1, t2, u, ts, x0=None, offset=0.0):
+    """P2 output by the matrix exponential of the (independently written) controllable form,
+    stepped sample by sample; used only where the simulator under test is not."""
+    den = np.array([t1 * t2, t1 + t2, 1.0])
+    a1, a2 = den[1] / den[0], den[2] / den[0]
+    A = np.array([[-a1, 1.0], [-a2, 0.0]])
+    b = np.array([0.0, k / den[0]])
+    M = np.zeros((3, 3))
+    M[:2, :2] = A * ts
+    M[:2, 2] = b * ts
+    E = scipy.linalg.expm(M)
+    phi, g = E[:2, :2], E[:2, 2]
+    x = np.zeros(2) if x0 is None else np.array(x0, dtype=float)
+    y = np.empty(u.size)
+    for i in range(u.size):
+        y[i] = x[0]
+        x = phi @ x + g * u[i]
+    return y + offset
+
+
+@pytest.fixture(scope="session")
+def prbs():
+    return _prbs
+
+
+@pytest.fixture(scope="session")
+def ref_sim():
+    return _ref_sim
+
+
+@pytest.fixture(scope="session")
+def steady_x0():
+    def f(k, t1, t2, u0):
+        x1 = k * u0
+        return np.array([x1, (1 / t1 + 1 / t2) * x1])
+    return f
+
+
+@pytest.fixture(scope="session")
+def realdata_dir() -> Path:
+    """The public input/output records shipped with the tests (``tests/data/realdata``, see its README)."""
+    return Path(__file__).resolve().parent / "data" / "realdata"

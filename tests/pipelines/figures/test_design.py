@@ -7,7 +7,7 @@ from matplotlib.figure import Figure
 
 from workbench.design import bounds, check, templates
 from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
-from workbench.pipelines import figures_design
+from workbench.pipelines.figures import design as figures_design
 
 
 def test_figures_draw():

@@ -17,7 +17,7 @@ ENV = {"COLUMNS": "250"}
 
 def _realdata() -> Path:
     """The public records shipped with the tests (tests/data/realdata)."""
-    return Path(__file__).resolve().parents[1] / "data" / "realdata"
+    return Path(__file__).resolve().parents[2] / "data" / "realdata"
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import pytest
 from workbench.datasets import Store
 from workbench.pipelines.stages.provenance import SUBPACKAGES, SourceTree, code_version, installed_roots
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 STAGES = ("acquire", "identify", "design", "validate", "energy", "report")
 
 
