@@ -7,31 +7,51 @@
 
 from workbench.datasets.errors import (
     AmbiguousIdError,
+    CatalogLostError,
     FormatError,
+    GcRefusedError,
     InvalidNameError,
+    NoStoreError,
     ParamsError,
     PublishError,
+    ReadOnlyStoreError,
     SchemaVersionError,
     StoreError,
     UnknownArtefactError,
     UnknownIdError,
+    VersionInUseError,
 )
 from workbench.datasets.keys import cache_key, canonical_json, make_version_id
 from workbench.datasets.mcap_io import McapData, McapRecorder, read_mcap
 from workbench.datasets.parquet_io import read_table, write_table
-from workbench.datasets.store import SCHEMA_VERSION, Draft, GcReport, Store, VerifyReport, Version
+from workbench.datasets.store import (
+    SCHEMA_VERSION,
+    Draft,
+    GcReport,
+    RebuildReport,
+    RemoveReport,
+    Store,
+    VerifyReport,
+    Version,
+)
 
 __all__ = [
     "SCHEMA_VERSION",
     "AmbiguousIdError",
+    "CatalogLostError",
     "Draft",
     "FormatError",
+    "GcRefusedError",
     "GcReport",
     "InvalidNameError",
     "McapData",
     "McapRecorder",
+    "NoStoreError",
     "ParamsError",
     "PublishError",
+    "ReadOnlyStoreError",
+    "RebuildReport",
+    "RemoveReport",
     "SchemaVersionError",
     "Store",
     "StoreError",
@@ -39,6 +59,7 @@ __all__ = [
     "UnknownIdError",
     "VerifyReport",
     "Version",
+    "VersionInUseError",
     "cache_key",
     "canonical_json",
     "make_version_id",

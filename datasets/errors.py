@@ -112,3 +112,67 @@ class ParamsError(StoreError, ValueError):
 
 class PublishError(StoreError):
     """A draft could not be published (bad status, a concurrent publisher, a missing file)."""
+
+
+class NoStoreError(StoreError, FileNotFoundError):
+    """A path that holds no store, opened by a command that only reads (nothing was created)."""
+
+    def __init__(self, root: Path | str, hint: str = ""):
+        self.root = Path(root)
+        super().__init__(f"no store at {self.root} (no catalog.sqlite and no objects){hint}")
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class CatalogLostError(StoreError):
+    """The catalog is missing, empty or unreadable while ``objects/`` holds objects.
+
+    Every command refuses such a store (a fresh catalog would make every object look unreferenced);
+    :meth:`Store.rebuild` (CLI ``workbench rebuild``) reconstructs the catalog from the manifests.
+    """
+
+    def __init__(self, catalog_path: Path | str, state: str, n_objects: int):
+        self.catalog_path = Path(catalog_path)
+        self.state = state
+        self.n_objects = n_objects
+        super().__init__(
+            f"catalog {self.catalog_path} is {state} but objects/ holds {n_objects} object(s): refusing to "
+            "use the store; run `workbench rebuild` to reconstruct the catalog from the manifests"
+        )
+
+
+class ReadOnlyStoreError(StoreError, PermissionError):
+    """A write (publish, tag, rm, gc, rebuild) asked of a store opened read-only."""
+
+    def __init__(self, root: Path | str, what: str):
+        self.root = Path(root)
+        self.what = what
+        super().__init__(f"the store {self.root} is read-only (its folder or catalog is not writable): "
+                         f"cannot {what}")
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class GcRefusedError(StoreError):
+    """gc would delete more objects than a healthy store leaves behind; nothing was deleted."""
+
+    def __init__(self, n_objects: int, n_total: int, why: str):
+        self.n_objects = n_objects
+        self.n_total = n_total
+        super().__init__(
+            f"gc would delete {n_objects} of the {n_total} object(s) in the store ({why}); nothing was "
+            "deleted: list them with `workbench gc --dry-run`, run `workbench verify`, and if they really "
+            "are garbage run `workbench gc --yes`"
+        )
+
+
+class VersionInUseError(StoreError):
+    """``rm`` of a version that other versions were made from (``used_by`` lists them)."""
+
+    def __init__(self, version_id: str, used_by: Sequence[str]):
+        self.version_id = version_id
+        self.used_by = tuple(used_by)
+        super().__init__(f"version {version_id} is an input of {_listing(self.used_by)}: not removed; "
+                         "remove them all with `workbench rm --cascade` (it lists what it removes)")

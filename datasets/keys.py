@@ -3,8 +3,13 @@
 A version id is derived from its cache key only::
 
     key  = canonical_json({"stage": stage, "params": params, "inputs": [ids...], "code_version": cv})
-    id   = f"{prefix(stage)}-{sha256(key)[:12]}"              (first attempt)
-    id   = f"{prefix(stage)}-{sha256(key + '#' + str(n))[:12]}" (retry n >= 1 of an aborted/incomplete key)
+    id   = f"{prefix}-{sha256(key)[:12]}"              (first attempt)
+    id   = f"{prefix}-{sha256(key + '#' + str(n))[:12]}" (retry n >= 1 of an aborted/incomplete key)
+
+The prefix is the stage name unless the caller registers a shorter one (the store takes
+``stage_prefixes={"acquire": "acq", ...}`` from the application; a store that already holds versions
+of a stage keeps the prefix those versions have, so ids never change). This module knows no stage
+names of its own.
 
 Canonical JSON: keys sorted, no whitespace, UTF-8, floats written with ``repr`` (the shortest string
 that reads back to the same double, so two floats give the same key exactly when they are equal bit
@@ -29,11 +34,12 @@ from workbench.datasets.errors import InvalidNameError, ParamsError
 
 ID_HEX_CHARS = 12
 
-STAGE_PREFIXES = {"acquire": "acq", "identify": "idn", "design": "dsg", "validate": "val"}
-
 _STAGE_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
 _ID_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}-[0-9a-f]{12}$")
 _CONTROL_RE = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+# Unicode bidirectional controls (embeddings, overrides, isolates, marks): they make a name display
+# as something else than it is ("Trojan Source", CVE-2021-42574).
+_BIDI_RE = re.compile("[\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
 
 
 def to_plain(value: Any, where: str = "", *, nonfinite: str = "raise") -> Any:
@@ -102,17 +108,37 @@ def key_digest(key: str) -> str:
     return hashlib.sha256(key.encode("utf-8")).hexdigest()
 
 
-def stage_prefix(stage: str) -> str:
+def check_prefix(prefix: str) -> str:
+    """An id prefix: the same rule as a stage name (``[a-z][a-z0-9_]{0,31}``)."""
+    _check_safe("stage prefix", prefix)
+    if not _STAGE_RE.match(prefix):
+        raise InvalidNameError("stage prefix", prefix, "must match [a-z][a-z0-9_]{0,31}")
+    return prefix
+
+
+def stage_prefix(stage: str, prefixes: Mapping[str, str] | None = None) -> str:
+    """The id prefix of ``stage``: ``prefixes[stage]`` when given there, else the stage name."""
     check_stage(stage)
-    return STAGE_PREFIXES.get(stage, stage)
+    if prefixes and stage in prefixes:
+        return check_prefix(prefixes[stage])
+    return stage
 
 
-def make_version_id(stage: str, key: str, attempt: int = 0) -> str:
-    """``<prefix>-<12 hex>`` for attempt ``attempt`` (0 = the first) of the work ``key``."""
+def make_version_id(stage: str, key: str, attempt: int = 0, prefix: str | None = None) -> str:
+    """``<prefix>-<12 hex>`` for attempt ``attempt`` (0 = the first) of the work ``key``.
+
+    ``prefix`` defaults to the stage name.
+    """
     if attempt < 0:
         raise ValueError(f"attempt must be >= 0, got {attempt}")
+    check_stage(stage)
     text = key if attempt == 0 else f"{key}#{attempt}"
-    return f"{stage_prefix(stage)}-{key_digest(text)[:ID_HEX_CHARS]}"
+    return f"{check_prefix(prefix) if prefix is not None else stage}-{key_digest(text)[:ID_HEX_CHARS]}"
+
+
+def id_prefix(version_id: str) -> str:
+    """The prefix part of a version id (``acq`` of ``acq-0123456789ab``)."""
+    return version_id.rsplit("-", 1)[0]
 
 
 def _check_safe(kind: str, name: str) -> None:
@@ -120,6 +146,10 @@ def _check_safe(kind: str, name: str) -> None:
         raise InvalidNameError(kind, str(name), "must be a non-empty string")
     if _CONTROL_RE.search(name):
         raise InvalidNameError(kind, name, "contains a control character")
+    bidi = _BIDI_RE.search(name)
+    if bidi:
+        raise InvalidNameError(kind, name, f"contains the bidirectional control U+{ord(bidi.group()):04X} "
+                               "(it would make the name display differently from what it is)")
     if "/" in name or "\\" in name:
         raise InvalidNameError(kind, name, "contains a path separator")
     if ".." in name:
@@ -143,7 +173,9 @@ def check_ref(ref: str) -> str:
     return ref
 
 
-def check_tag(name: str) -> str:
+def check_tag(name: str, prefixes: Sequence[str] = ()) -> str:
+    """A tag name: safe (see :func:`check_ref`), not ``latest``, no ':', not shaped like a version id,
+    and not starting like an id of one of the stage ``prefixes`` (``acq-…``, or ``ac`` for ``acq-``)."""
     _check_safe("tag", name)
     if ":" in name:
         raise InvalidNameError("tag", name, "contains ':' (reserved for latest:<stage>)")
@@ -151,6 +183,11 @@ def check_tag(name: str) -> str:
         raise InvalidNameError("tag", name, "'latest' is computed per stage (use latest:<stage>)")
     if _ID_RE.match(name):
         raise InvalidNameError("tag", name, "looks like a version id")
+    for prefix in prefixes:
+        stem = prefix + "-"
+        if name.startswith(stem) or stem.startswith(name):
+            raise InvalidNameError("tag", name, f"could be read as an id of stage prefix {stem!r} "
+                                   "(tags must not start like a version id)")
     return name
 
 

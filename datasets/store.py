@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import errno
 import fcntl
 import hashlib
 import json
@@ -33,6 +34,7 @@ import shutil
 import sqlite3
 import stat
 import time
+import urllib.parse
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,13 +45,18 @@ import pandas as pd
 from workbench.datasets import keys
 from workbench.datasets.errors import (
     AmbiguousIdError,
+    CatalogLostError,
     FormatError,
+    GcRefusedError,
     InvalidNameError,
+    NoStoreError,
     PublishError,
+    ReadOnlyStoreError,
     SchemaVersionError,
     StoreError,
     UnknownArtefactError,
     UnknownIdError,
+    VersionInUseError,
 )
 from workbench.datasets.mcap_io import McapData, McapRecorder, read_mcap
 from workbench.datasets.parquet_io import read_table, write_table
@@ -60,6 +67,7 @@ SCHEMA_VERSION = 1
 STATUSES = ("complete", "aborted", "incomplete")
 MANIFEST_NAME = "manifest.json"
 CATALOG_NAME = "catalog.sqlite"
+JOURNAL_NAME = "journal.jsonl"
 _HASH_BLOCK = 1 << 20
 _STALE_NEW_LOCK_S = 3600.0
 
@@ -160,6 +168,42 @@ def _hash_file(path: Path) -> tuple[str, int]:
     return h.hexdigest(), size
 
 
+def _object_ok(path: Path, digest: str, size: int) -> bool:
+    """Whether the object file at ``path`` has exactly ``size`` bytes hashing to ``digest``."""
+    try:
+        if path.stat().st_size != size:
+            return False
+        return _hash_file(path)[0] == digest
+    except OSError:
+        return False
+
+
+_MANIFEST_KEYS = {"id": str, "stage": str, "params": dict, "inputs": list, "code_version": str,
+                  "cache_key_sha256": str, "attempt": int, "status": str, "created_ns": int, "artefacts": list}
+_MAX_MANIFEST_BYTES = 64 << 20
+
+
+def _read_manifest(path: Path) -> dict[str, Any] | None:
+    """The manifest in object ``path`` if it is one (a JSON object with the manifest's fields), else None."""
+    try:
+        if path.stat().st_size > _MAX_MANIFEST_BYTES:
+            return None
+        with open(path, "rb") as f:
+            if f.read(1) != b"{":
+                return None
+            data = json.loads(b"{" + f.read())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    for k, kind in _MANIFEST_KEYS.items():
+        if not isinstance(data.get(k), kind) or (kind is int and isinstance(data.get(k), bool)):
+            return None
+    if not keys.is_version_id(data["id"]) or data["status"] not in STATUSES:
+        return None
+    return data
+
+
 def _media_type(name: str) -> str:
     return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
 
@@ -170,6 +214,154 @@ def _json_bytes(obj: Any, what: str) -> bytes:
                            ensure_ascii=False) + "\n").encode()
     except StoreError as exc:
         raise PublishError(f"{what}: {exc}") from exc
+
+
+def _create_schema(db: sqlite3.Connection) -> None:
+    for statement in _SCHEMA_SQL.split(";"):
+        if statement.strip():
+            db.execute(statement)
+    db.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+
+
+def _catalog_state(path: Path) -> str:
+    """``ok`` (an SQLite file), ``missing``, ``empty`` (0 bytes) or ``unreadable`` (not SQLite)."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        return "missing"
+    except NotADirectoryError:
+        return "missing"
+    if size == 0:
+        return "empty (0 bytes)"
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return "unreadable"
+    return "ok" if head == b"SQLite format 3\x00" else "unreadable (not an SQLite database)"
+
+
+def _object_files(objects_dir: Path) -> Iterator[Path]:
+    """Every object file (``objects/ab/cdef…``), in name order."""
+    try:
+        subs = sorted(objects_dir.iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    for sub in subs:
+        if sub.is_dir() and len(sub.name) == 2:
+            for obj in sorted(sub.iterdir()):
+                if obj.is_file() and not obj.name.startswith("."):
+                    yield obj
+
+
+def _count_objects(objects_dir: Path) -> int:
+    return sum(1 for _ in _object_files(objects_dir))
+
+
+def _writable(root: Path, catalog_path: Path) -> bool:
+    """Can this process write the store? (A seam: tests replace it, root ignores permission bits.)"""
+    if not root.exists():
+        return os.access(next((p for p in root.parents if p.exists()), Path("/")), os.W_OK)
+    if not os.access(root, os.W_OK):
+        return False
+    return not catalog_path.exists() or os.access(catalog_path, os.W_OK)
+
+
+def _connect(path: Path, readonly: bool) -> sqlite3.Connection:
+    """The catalog connection; read-only stores open with ``mode=ro`` (``immutable=1`` if even the
+    WAL index cannot be created next to it)."""
+    if not readonly:
+        db = sqlite3.connect(path, isolation_level=None, timeout=30.0)
+    else:
+        uri = "file:" + urllib.parse.quote(str(path.absolute()))
+        db = sqlite3.connect(uri + "?mode=ro", uri=True, isolation_level=None, timeout=30.0)
+        try:
+            db.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        except sqlite3.OperationalError:
+            db.close()
+            log.info("catalog %s: read-only WAL open failed, opening it as immutable", path)
+            db = sqlite3.connect(uri + "?immutable=1", uri=True, isolation_level=None, timeout=30.0)
+    db.row_factory = sqlite3.Row
+    return db
+
+
+def _move_into_place(src: Path, dest: Path) -> None:
+    """``rename(src, dest)``; across filesystems (EXDEV) copy to a temp file beside ``dest``, fsync it
+    and rename that into place, then remove ``src``. ``dest`` is replaced if it exists."""
+    try:
+        os.replace(src, dest)
+        return
+    except OSError as exc:
+        if exc.errno != errno.EXDEV:
+            raise
+    log.debug("%s and %s are on different filesystems: copying", src, dest)
+    tmp = dest.with_name(f".{dest.name}.copy-{secrets.token_hex(4)}")
+    try:
+        with open(src, "rb") as fin, open(tmp, "xb") as fout:
+            shutil.copyfileobj(fin, fout, _HASH_BLOCK)
+            fout.flush()
+            os.fsync(fout.fileno())
+        os.chmod(tmp, os.stat(src).st_mode & 0o777)
+        os.replace(tmp, dest)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    src.unlink()
+
+
+def _count_versions(catalog_path: Path) -> int:
+    """Versions in a catalog that opens (0 if it has no tables or cannot be read)."""
+    try:
+        db = sqlite3.connect("file:" + urllib.parse.quote(str(catalog_path.absolute())) + "?mode=ro", uri=True)
+    except sqlite3.DatabaseError:
+        return 0
+    try:
+        if db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'versions'").fetchone():
+            return int(db.execute("SELECT count(*) FROM versions").fetchone()[0])
+        return 0
+    except sqlite3.DatabaseError:
+        return 0
+    finally:
+        db.close()
+
+
+def _read_journal(path: Path, report: RebuildReport) -> list[dict[str, Any]]:
+    """The events of ``journal.jsonl`` that are well formed (others are noted in ``report.problems``)."""
+    required = {"tag": ("name", "version", "ns"), "untag": ("name", "ns"), "rm": ("version", "created_ns", "ns")}
+    events: list[dict[str, Any]] = []
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except FileNotFoundError:
+        return events
+    for n, line in enumerate(lines, 1):
+        try:
+            e = json.loads(line)
+        except ValueError:
+            report.problems.append(f"{path.name} line {n}: not JSON (ignored)")
+            continue
+        if not isinstance(e, dict) or e.get("event") not in required or any(k not in e for k in required[e["event"]]):
+            report.problems.append(f"{path.name} line {n}: not a tag, untag or rm event (ignored)")
+            continue
+        events.append(e)
+    return events
+
+
+def _unproven_because(m: Mapping[str, Any], ok_objects: Mapping[str, int]) -> str:
+    """Why manifest ``m`` does not prove its version ('' when it does)."""
+    try:
+        key = keys.cache_key(m["stage"], m["params"], m["inputs"], m["code_version"])
+        if keys.key_digest(key) != m["cache_key_sha256"]:
+            return "its stage, params, inputs and code version do not hash to its cache_key_sha256"
+        if keys.make_version_id(m["stage"], key, m["attempt"], keys.id_prefix(m["id"])) != m["id"]:
+            return "its id does not follow from its cache key and attempt"
+    except (StoreError, ValueError) as exc:
+        return f"its cache key cannot be recomputed: {exc}"
+    for a in m["artefacts"]:
+        if not isinstance(a, dict) or not all(k in a for k in ("name", "sha256", "size", "media_type")):
+            return "its artefact list is malformed"
+        if ok_objects.get(a["sha256"]) != a["size"]:
+            return f"artefact {a['name']} is missing or damaged (object {str(a['sha256'])[:16]}…)"
+    return ""
 
 
 class _Lazy(Mapping):
@@ -276,7 +468,7 @@ class Draft:
     """A version being written; see :meth:`Store.draft`. ``id`` is known from the start."""
 
     def __init__(self, store: Store, stage: str, params: Mapping[str, Any], inputs: list[str],
-                 code_version: str, key: str, attempt: int, cached: bool = False):
+                 code_version: str, key: str, attempt: int, cached: bool = False, prefix: str | None = None):
         self.store = store
         self.stage = stage
         self.params = keys.to_plain(params, "")
@@ -284,11 +476,12 @@ class Draft:
         self.code_version = code_version
         self.attempt = attempt
         self.cache_key = keys.key_digest(key)
-        self.id = keys.make_version_id(stage, key, attempt)
+        self.id = keys.make_version_id(stage, key, attempt, prefix)
         self.status = "complete"
         self.reason: str | None = None
         self.manifest: dict[str, Any] = {}
-        self.cache_hit = cached  # True: this work is already complete, publishing will write nothing
+        self.cache_hit = cached  # True: this work is already complete, publishing writes no version
+        self.repaired: list[str] = []  # on a cache hit: artefacts whose missing/damaged objects were rewritten
         self.published = False
         self._names: dict[str, str] = {}  # artefact name -> media type
         self._open_recordings: list[McapRecorder] = []
@@ -442,6 +635,8 @@ class VerifyReport:
     n_artefacts: int = 0
     n_bytes: int = 0
     problems: list[dict[str, str]] = field(default_factory=list)
+    unreferenced: list[str] = field(default_factory=list)  # object digests no version references
+    lost_versions: list[str] = field(default_factory=list)  # ids whose manifest is unreferenced
 
     @property
     def ok(self) -> bool:
@@ -449,7 +644,8 @@ class VerifyReport:
 
     def as_dict(self) -> dict[str, Any]:
         return {"ok": self.ok, "n_versions": self.n_versions, "n_artefacts": self.n_artefacts,
-                "n_bytes": self.n_bytes, "problems": list(self.problems)}
+                "n_bytes": self.n_bytes, "problems": list(self.problems),
+                "unreferenced": list(self.unreferenced), "lost_versions": list(self.lost_versions)}
 
 
 @dataclass
@@ -460,10 +656,50 @@ class GcReport:
     objects: list[str] = field(default_factory=list)
     temp: list[str] = field(default_factory=list)
     n_bytes: int = 0
+    n_objects_total: int = 0  # objects in the store before gc
 
     def as_dict(self) -> dict[str, Any]:
         return {"dry_run": self.dry_run, "objects": list(self.objects), "temp": list(self.temp),
-                "n_bytes": self.n_bytes}
+                "n_bytes": self.n_bytes, "n_objects_total": self.n_objects_total}
+
+
+@dataclass
+class RemoveReport:
+    """What :meth:`Store.remove` removed (or would, with ``dry_run``): ids dependents first, tags."""
+
+    dry_run: bool
+    versions: list[str] = field(default_factory=list)
+    tags: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"dry_run": self.dry_run, "versions": list(self.versions), "tags": list(self.tags)}
+
+
+@dataclass
+class RebuildReport:
+    """What :meth:`Store.rebuild` recovered and what it could not prove."""
+
+    n_objects: int = 0
+    versions: list[str] = field(default_factory=list)  # recovered, oldest first
+    unproven: list[dict[str, str]] = field(default_factory=list)  # id, manifest (object), why
+    damaged: list[dict[str, str]] = field(default_factory=list)  # object, problem
+    removed: list[str] = field(default_factory=list)  # manifests of versions removed with rm
+    tags: dict[str, str] = field(default_factory=dict)
+    tags_lost: dict[str, str] = field(default_factory=dict)  # journalled tags on unrecovered versions
+    moved_aside: list[str] = field(default_factory=list)  # the old catalog files, renamed
+    problems: list[str] = field(default_factory=list)  # journal lines that were ignored
+    n_unreferenced: int = 0  # objects no recovered version references (gc would remove them)
+
+    @property
+    def ok(self) -> bool:
+        return not (self.unproven or self.damaged or self.tags_lost or self.problems)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ok": self.ok, "n_objects": self.n_objects, "versions": list(self.versions),
+                "unproven": list(self.unproven), "damaged": list(self.damaged), "removed": list(self.removed),
+                "tags": dict(self.tags), "tags_lost": dict(self.tags_lost),
+                "moved_aside": list(self.moved_aside), "problems": list(self.problems),
+                "n_unreferenced": self.n_unreferenced}
 
 
 class Store:
@@ -477,23 +713,46 @@ class Store:
     Raises :class:`SchemaVersionError` for a catalog written by a newer schema.
     """
 
-    def __init__(self, root: Path | str):
+    def __init__(self, root: Path | str, *, create: bool = True,
+                 stage_prefixes: Mapping[str, str] | None = None):
         self.root = Path(root)
         self.objects_dir = self.root / "objects"
         self.tmp_dir = self.root / "tmp"
-        try:
-            for d in (self.root, self.objects_dir, self.tmp_dir):
-                d.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StoreError(f"cannot create the store at {self.root}: {exc.strerror or exc}") from exc
         self.catalog_path = self.root / CATALOG_NAME
-        self._db = sqlite3.connect(self.catalog_path, isolation_level=None, timeout=30.0)
-        self._db.row_factory = sqlite3.Row
+        self.journal_path = self.root / JOURNAL_NAME
+        self._create = create
+        self.stage_prefixes: dict[str, str] = {
+            keys.check_stage(k): keys.check_prefix(v) for k, v in dict(stage_prefixes or {}).items()}
+        state = _catalog_state(self.catalog_path)
+        if state != "ok":
+            n_objects = _count_objects(self.objects_dir)
+            if n_objects:
+                raise CatalogLostError(self.catalog_path, state, n_objects)
+            if state == "unreadable":
+                raise StoreError(f"catalog {self.catalog_path} cannot be opened: it is not an SQLite "
+                                 "database (and objects/ is empty: nothing to rebuild from)")
+            if not create:
+                raise NoStoreError(self.root, "; a command that writes (e.g. `workbench acquire`) creates one")
+        self.readonly = not _writable(self.root, self.catalog_path)
+        if self.readonly and state != "ok":
+            raise StoreError(f"cannot create the store at {self.root}: the folder is not writable")
+        if not self.readonly:
+            try:
+                for d in (self.root, self.objects_dir, self.tmp_dir):
+                    d.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(f"cannot create the store at {self.root}: {exc.strerror or exc}") from exc
         try:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")
+            self._db = _connect(self.catalog_path, self.readonly)
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"catalog {self.catalog_path} cannot be opened: {exc}") from exc
+        try:
+            if not self.readonly:
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=FULL")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._init_schema()
+            self._catalog_inode = os.stat(self.catalog_path).st_ino
         except sqlite3.DatabaseError as exc:
             self._db.close()
             if isinstance(exc, sqlite3.OperationalError) and "locked" in str(exc):
@@ -503,34 +762,62 @@ class Store:
             self._db.close()
             raise
 
+    @classmethod
+    def open(cls, root: Path | str, *, stage_prefixes: Mapping[str, str] | None = None) -> Store:
+        """An existing store; raises :class:`NoStoreError` (and creates nothing) when there is none."""
+        return cls(root, create=False, stage_prefixes=stage_prefixes)
+
+    @classmethod
+    def create(cls, root: Path | str, *, stage_prefixes: Mapping[str, str] | None = None) -> Store:
+        """The store at ``root``, created (folders and catalog) if there is none yet."""
+        return cls(root, create=True, stage_prefixes=stage_prefixes)
+
     def _init_schema(self) -> None:
         has_meta = self._db.execute(
             "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta'").fetchone()
         if has_meta:
             self._check_schema_version()
             return
+        n_objects = _count_objects(self.objects_dir)
+        if n_objects:
+            raise CatalogLostError(self.catalog_path, "empty (it has no tables)", n_objects)
+        if not self._create:
+            raise NoStoreError(self.root, "; a command that writes (e.g. `workbench acquire`) creates one")
+        if self.readonly:
+            raise StoreError(f"cannot create the store at {self.root}: the folder is not writable")
         with self._transaction():
-            for statement in _SCHEMA_SQL.split(";"):
-                if statement.strip():
-                    self._db.execute(statement)
-            self._db.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)",
-                             (str(SCHEMA_VERSION),))
+            _create_schema(self._db)
         self._check_schema_version()
 
     def _check_schema_version(self) -> None:
         row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         found = None if row is None else row["value"]
         try:
-            number = int(found)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
+            number = int(str(found)) if found is not None else 0
+        except ValueError:
             raise SchemaVersionError(self.catalog_path, found, SCHEMA_VERSION) from None
         if number > SCHEMA_VERSION:
             raise SchemaVersionError(self.catalog_path, number, SCHEMA_VERSION)
         if number < 1:
             raise SchemaVersionError(self.catalog_path, number, SCHEMA_VERSION)
 
+    def _require_writable(self, what: str) -> None:
+        if self.readonly:
+            raise ReadOnlyStoreError(self.root, what)
+
+    def _check_catalog_in_place(self) -> None:
+        """Refuse to go on when the catalog file was deleted or replaced since this store opened it."""
+        try:
+            inode = os.stat(self.catalog_path).st_ino
+        except FileNotFoundError:
+            inode = -1
+        if inode != self._catalog_inode or _catalog_state(self.catalog_path) != "ok":
+            raise CatalogLostError(self.catalog_path, "missing or replaced since the store was opened",
+                                   _count_objects(self.objects_dir))
+
     @contextlib.contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Connection]:
+    def _transaction(self, what: str = "write the catalog") -> Iterator[sqlite3.Connection]:
+        self._require_writable(what)
         self._db.execute("BEGIN IMMEDIATE")
         try:
             yield self._db
@@ -549,7 +836,22 @@ class Store:
         self.close()
 
     def __repr__(self) -> str:
-        return f"Store({str(self.root)!r})"
+        return f"Store({str(self.root)!r}{', readonly' if self.readonly else ''})"
+
+    def prefix(self, stage: str) -> str:
+        """The id prefix of ``stage`` in this store: the prefix its versions already have, else the
+        one registered through ``stage_prefixes``, else the stage name (so ids never change)."""
+        keys.check_stage(stage)
+        row = self._db.execute("SELECT id FROM versions WHERE stage = ? ORDER BY rowid LIMIT 1",
+                               (stage,)).fetchone()
+        if row is not None:
+            return keys.id_prefix(row["id"])
+        return keys.stage_prefix(stage, self.stage_prefixes)
+
+    def _known_prefixes(self) -> list[str]:
+        found = {keys.id_prefix(r[0]) for r in self._db.execute(
+            "SELECT min(id) FROM versions GROUP BY stage")}
+        return sorted(found | set(self.stage_prefixes.values()))
 
     # -- keys and cache ----------------------------------------------------------------------
     def _key(self, stage: str, params: Mapping[str, Any], inputs: Sequence[str],
@@ -572,7 +874,7 @@ class Store:
         before they enter the key, in the order given.
         """
         key, _ = self._key(stage, params, inputs, code_version)
-        return keys.make_version_id(stage, key, self._next_attempt(keys.key_digest(key)))
+        return keys.make_version_id(stage, key, self._next_attempt(keys.key_digest(key)), self.prefix(stage))
 
     def _next_attempt(self, digest: str) -> int:
         rows = self._attempts(digest)
@@ -605,7 +907,8 @@ class Store:
         digest = keys.key_digest(key)
         attempt = self._next_attempt(digest)
         cached = any(r["status"] == "complete" for r in self._attempts(digest))
-        return Draft(self, stage, params, resolved, code_version, key, attempt, cached)
+        self._require_writable(f"publish a {stage} version")
+        return Draft(self, stage, params, resolved, code_version, key, attempt, cached, self.prefix(stage))
 
     def _publish(self, d: Draft) -> str:
         created_ns = time.time_ns()
@@ -638,23 +941,22 @@ class Store:
             if existing is not None:
                 if existing["status"] == "complete":
                     d.cache_hit = True
-                    log.info("%s is already complete: cache hit, nothing written", existing["id"])
                     d.id = existing["id"]
+                    self._repair(d, entries)
+                    if not d.repaired:
+                        log.info("%s is already complete: cache hit, nothing written", d.id)
                     return d.id
                 raise PublishError(f"version {d.id} was published by another process meanwhile "
                                    f"(status {existing['status']}); run again for a new attempt")
             touched: set[Path] = set()
-            for name, digest, _size, _media in entries:
+            for name, digest, size, _media in entries:
                 dest = self._object_path(digest)
                 if dest.exists():
-                    continue
-                if not dest.parent.exists():
-                    dest.parent.mkdir()
-                    touched.add(self.objects_dir)
-                src = d.dir / name
-                os.chmod(src, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
-                os.rename(src, dest)
-                touched.add(dest.parent)
+                    if _object_ok(dest, digest, size):
+                        continue
+                    log.warning("object %s (%s of %s) was damaged: rewritten", digest[:16], name, d.id)
+                    d.repaired.append(name)
+                self._place(d.dir / name, dest, touched)
             for folder in sorted(touched):
                 _fsync_dir(folder)
             _phase("objects-in-place")
@@ -675,6 +977,47 @@ class Store:
 
     def _object_path(self, digest: str) -> Path:
         return self.objects_dir / digest[:2] / digest[2:]
+
+    def _place(self, src: Path, dest: Path, touched: set[Path]) -> None:
+        """Move a hashed, fsynced draft file into ``objects/`` as a read-only object."""
+        if not dest.parent.exists():
+            dest.parent.mkdir()
+            touched.add(self.objects_dir)
+        os.chmod(src, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
+        _move_into_place(src, dest)
+        touched.add(dest.parent)
+
+    def _repair(self, d: Draft, entries: Sequence[tuple[str, str, int, str]]) -> None:
+        """On a cache hit: re-hash the objects of version ``d.id`` and rewrite each missing or damaged
+        one from the draft's file with the same sha256 (``d.repaired`` lists them); raise
+        :class:`PublishError` naming what this draft cannot rewrite (after rewriting the rest)."""
+        source = {digest: name for name, digest, _s, _m in entries}
+        touched: set[Path] = set()
+        unrepaired: list[str] = []
+        for a in self._artefacts(d.id):
+            if a.path.is_file() and _object_ok(a.path, a.sha256, a.size):
+                continue
+            name = source.get(a.sha256)
+            src = None if name is None else d.dir / name
+            if src is None or not src.exists():
+                if src is None or not (a.path.is_file() and _object_ok(a.path, a.sha256, a.size)):
+                    unrepaired.append(a.name)
+                continue
+            self._place(src, a.path, touched)
+            d.repaired.append(a.name)
+        for folder in sorted(touched):
+            _fsync_dir(folder)
+        if d.repaired:
+            log.warning("repaired %s: rewrote the missing or damaged object(s) of %s",
+                        d.id, ", ".join(d.repaired))
+        if unrepaired:
+            why = ("manifest.json records the first publish and cannot be recomputed"
+                   if unrepaired == [MANIFEST_NAME] else
+                   "this run produced different bytes for them")
+            raise PublishError(
+                f"version {d.id} has missing or damaged objects this publish cannot rewrite: "
+                f"{', '.join(unrepaired)} ({why}); remove the version with `workbench rm {d.id}` "
+                "(add --cascade for what was made from it) and run the stage again")
 
     # -- references --------------------------------------------------------------------------
     def resolve(self, ref: str) -> str:
@@ -721,24 +1064,51 @@ class Store:
 
     # -- tags --------------------------------------------------------------------------------
     def tag(self, ref: str, name: str, *, move: bool = False) -> str:
-        """Point tag ``name`` at ``ref``; an existing tag elsewhere is moved only with ``move=True``."""
-        keys.check_tag(name)
+        """Point tag ``name`` at ``ref``; an existing tag elsewhere is moved only with ``move=True``.
+
+        Refused (:class:`InvalidNameError`): names with controls or bidirectional controls, names
+        shaped like an id, starting like an id of a known stage prefix, or a prefix of an existing id.
+        Tags are also recorded in ``journal.jsonl`` so that :meth:`rebuild` can restore them.
+        """
+        keys.check_tag(name, self._known_prefixes())
+        clash = self._db.execute("SELECT id FROM versions WHERE substr(id, 1, ?) = ? ORDER BY id LIMIT 1",
+                                 (len(name), name)).fetchone()
+        if clash is not None:
+            raise InvalidNameError("tag", name, f"is a prefix of the version id {clash['id']} "
+                                   "(a tag must not shadow an id prefix)")
         vid = self.resolve(ref)
-        with self._transaction() as db:
+        with self._transaction("tag a version") as db:
             row = db.execute("SELECT version_id FROM tags WHERE name = ?", (name,)).fetchone()
             if row is not None and row["version_id"] != vid and not move:
                 raise PublishError(f"tag {name!r} already points to {row['version_id']}; "
                                    "move it explicitly (move=True, CLI --move)")
+            now = time.time_ns()
             db.execute("INSERT INTO tags (name, version_id, created_ns) VALUES (?, ?, ?) "
                        "ON CONFLICT (name) DO UPDATE SET version_id = excluded.version_id, "
-                       "created_ns = excluded.created_ns", (name, vid, time.time_ns()))
+                       "created_ns = excluded.created_ns", (name, vid, now))
+        self._journal({"event": "tag", "name": name, "version": vid, "ns": now})
         return vid
 
     def untag(self, name: str) -> None:
         keys.check_tag(name)
-        with self._transaction() as db:
+        with self._transaction("remove a tag") as db:
             if db.execute("DELETE FROM tags WHERE name = ?", (name,)).rowcount == 0:
                 raise UnknownIdError(name, [r[0] for r in db.execute("SELECT name FROM tags ORDER BY name")])
+        self._journal({"event": "untag", "name": name, "ns": time.time_ns()})
+
+    def _journal(self, event: Mapping[str, Any]) -> None:
+        """Append one event (tag, untag, rm) to ``journal.jsonl`` and fsync it.
+
+        Written after the catalog commit: a crash in between loses the event for :meth:`rebuild`
+        (a tag not restored, a removed version restored), never the data.
+        """
+        line = json.dumps(dict(event), sort_keys=True, ensure_ascii=True) + "\n"
+        fd = os.open(self.journal_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        try:
+            os.write(fd, line.encode())
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def tags(self) -> dict[str, str]:
         """Tag name → version id, plus ``latest:<stage>`` → newest complete version of each stage."""
@@ -753,11 +1123,12 @@ class Store:
     def catalog(self, stage: str | None = None) -> pd.DataFrame:
         """One row per version, oldest first: stage, id, created (UTC), status, reason, code_version,
         attempt, params (dict), inputs (list of ids), tags (list), latest (bool), n_artefacts, size_bytes."""
-        where, args = ("", ())
+        where, args = "", ()
+        args_t: tuple[str, ...] = args
         if stage is not None:
             keys.check_stage(stage)
-            where, args = ("WHERE v.stage = ?", (stage,))
-        rows = self._db.execute(_CATALOG_SQL.format(where=where), args).fetchall()
+            where, args_t = "WHERE v.stage = ?", (stage,)
+        rows = self._db.execute(_CATALOG_SQL.format(where=where), args_t).fetchall()
         columns = ["stage", "id", "created_ns", "status", "reason", "code_version", "attempt", "params",
                    "inputs", "tags", "n_artefacts", "size_bytes"]
         df = pd.DataFrame([tuple(r) for r in rows], columns=columns)
@@ -839,7 +1210,9 @@ class Store:
         """Re-hash the objects of ``ref`` (or of every version) and check the catalog.
 
         Problems (missing object, changed size or bytes, catalog damage) are listed in the report;
-        nothing is raised for them and nothing is repaired.
+        nothing is raised for them and nothing is repaired. For the whole store, objects no version
+        references are listed in ``unreferenced`` (what :meth:`gc` would remove), and those among
+        them that are the manifest of a version the catalog does not have in ``lost_versions``.
         """
         report = VerifyReport()
         if ref is None:
@@ -868,38 +1241,237 @@ class Store:
                 elif digest != a.sha256:
                     report.problems.append({**where, "problem": f"content changed: sha256 {digest[:16]}…, "
                                             f"catalog says {a.sha256[:16]}…"})
+        if ref is None:
+            referenced = {r[0] for r in self._db.execute("SELECT DISTINCT sha256 FROM artefacts")}
+            known = {r[0] for r in self._db.execute("SELECT id FROM versions")}
+            for obj in _object_files(self.objects_dir):
+                digest = obj.parent.name + obj.name
+                if digest in referenced:
+                    continue
+                report.unreferenced.append(digest)
+                manifest = _read_manifest(obj)
+                if manifest is not None and manifest["id"] not in known:
+                    report.lost_versions.append(manifest["id"])
         return report
 
-    def gc(self, *, dry_run: bool = False) -> GcReport:
+    def gc(self, *, dry_run: bool = False, max_objects: int | None = None,
+           max_fraction: float | None = None) -> GcReport:
         """Remove objects no version references and drafts whose process is gone; report them.
 
         Runs inside a write transaction, so no publish can place objects meanwhile; a draft whose
-        owner still holds its lock is left alone.
+        owner still holds its lock is left alone. Nothing is deleted (:class:`CatalogLostError`)
+        when the catalog file was deleted, emptied or replaced since the store was opened, nor
+        (:class:`GcRefusedError`) when more than ``max_objects`` objects or more than
+        ``max_fraction`` of all objects would go (the CLI sets both unless ``--yes``).
         """
         report = GcReport(dry_run=dry_run)
-        with self._transaction() as db:
+        tx = (contextlib.nullcontext(self._db) if dry_run and self.readonly
+              else self._transaction("collect garbage"))
+        with tx as db:
+            self._check_catalog_in_place()
             referenced = {r[0] for r in db.execute("SELECT DISTINCT sha256 FROM artefacts")}
+            doomed: list[Path] = []
+            n_total = 0
             for sub in sorted(self.objects_dir.iterdir()):
                 if not sub.is_dir():
                     report.temp.append(str(sub))
-                    if not dry_run:
-                        sub.unlink()
                     continue
                 for obj in sorted(sub.iterdir()):
+                    n_total += 1
                     digest = sub.name + obj.name
                     if digest in referenced:
                         continue
                     report.objects.append(digest)
                     report.n_bytes += obj.stat().st_size
-                    if not dry_run:
-                        obj.unlink()
-                if not dry_run and not any(sub.iterdir()):
-                    sub.rmdir()
+                    doomed.append(obj)
+            report.n_objects_total = n_total
+            n = len(doomed)
+            if not dry_run and n:
+                if max_objects is not None and n > max_objects:
+                    raise GcRefusedError(n, n_total, f"more than {max_objects} objects")
+                if max_fraction is not None and n > max_fraction * n_total:
+                    raise GcRefusedError(n, n_total, f"more than {max_fraction:.0%} of the store")
+            if not dry_run:
+                for path in report.temp:
+                    Path(path).unlink(missing_ok=True)
+                for obj in doomed:
+                    obj.unlink()
+                for sub in {obj.parent for obj in doomed}:
+                    if not any(sub.iterdir()):
+                        sub.rmdir()
             self._gc_temp(report, dry_run)
         if not dry_run and (report.objects or report.temp):
             _fsync_dir(self.objects_dir)
         log.info("gc%s: %d objects (%d bytes), %d temp entries", " (dry run)" if dry_run else "",
                  len(report.objects), report.n_bytes, len(report.temp))
+        return report
+
+    def remove(self, ref: str, *, cascade: bool = False, dry_run: bool = False) -> RemoveReport:
+        """Remove version ``ref`` from the catalog (its objects become garbage for :meth:`gc`).
+
+        Refused with :class:`VersionInUseError` while other versions were made from it, unless
+        ``cascade``: then those (transitively) go too. Tags on removed versions go with them. The
+        report lists the removed ids, dependents first. Each removal is journalled so that
+        :meth:`rebuild` does not bring the version back from its manifest.
+        """
+        vid = self.resolve(ref)
+        order = [vid]
+        seen = {vid}
+        i = 0
+        while i < len(order):
+            users = [r[0] for r in self._db.execute(
+                "SELECT DISTINCT version_id FROM lineage WHERE input_id = ? ORDER BY version_id", (order[i],))]
+            if i == 0 and users and not cascade:
+                raise VersionInUseError(vid, users)
+            for u in users:
+                if u not in seen:
+                    seen.add(u)
+                    order.append(u)
+            i += 1
+        order.reverse()  # dependents first
+        marks = ",".join("?" * len(order))
+        report = RemoveReport(dry_run=dry_run, versions=order, tags=[r[0] for r in self._db.execute(
+            f"SELECT name FROM tags WHERE version_id IN ({marks}) ORDER BY name", order)])
+        if dry_run:
+            return report
+        created = dict(self._db.execute(f"SELECT id, created_ns FROM versions WHERE id IN ({marks})", order).fetchall())
+        with self._transaction("remove a version") as db:
+            db.execute(f"DELETE FROM tags WHERE version_id IN ({marks})", order)
+            db.execute(f"DELETE FROM lineage WHERE version_id IN ({marks})", order)
+            db.execute(f"DELETE FROM artefacts WHERE version_id IN ({marks})", order)
+            db.execute(f"DELETE FROM versions WHERE id IN ({marks})", order)
+        now = time.time_ns()
+        for v in order:
+            self._journal({"event": "rm", "version": v, "created_ns": created[v], "ns": now})
+        log.info("removed %s", ", ".join(order))
+        return report
+
+    @classmethod
+    def rebuild(cls, root: Path | str, *, stage_prefixes: Mapping[str, str] | None = None) -> RebuildReport:
+        """Reconstruct a missing, empty or unreadable catalog from the manifests in ``objects/``.
+
+        Every object is re-hashed. A manifest makes a version only when it is proven: its cache key
+        hashes to the recorded digest, its id follows from that key, every artefact it lists is
+        present with the recorded size and sha256, and its inputs were recovered too. Others are
+        listed in ``unproven`` with the reason, never invented. Tags come from ``journal.jsonl``
+        (stores written before the journal existed lose their tags); versions removed with
+        :meth:`remove` stay removed. An existing catalog file is moved aside, never deleted.
+        Refused (:class:`StoreError`) when the catalog is readable and holds versions.
+        """
+        root = Path(root)
+        catalog_path = root / CATALOG_NAME
+        objects_dir = root / "objects"
+        state = _catalog_state(catalog_path)
+        if state == "ok":
+            n_versions = _count_versions(catalog_path)
+            if n_versions:
+                raise StoreError(f"catalog {catalog_path} is readable and holds {n_versions} version(s): "
+                                 "nothing to rebuild (`workbench verify` checks the store)")
+        n_objects = _count_objects(objects_dir)
+        if state == "missing" and n_objects == 0:
+            raise NoStoreError(root, ": nothing to rebuild from")
+        if not _writable(root, catalog_path):
+            raise ReadOnlyStoreError(root, "rebuild the catalog")
+        report = RebuildReport()
+        ok_objects: dict[str, int] = {}
+        manifests: list[tuple[str, int, dict[str, Any]]] = []
+        for obj in _object_files(objects_dir):
+            name = obj.parent.name + obj.name
+            report.n_objects += 1
+            try:
+                digest, size = _hash_file(obj)
+            except OSError as exc:
+                report.damaged.append({"object": name, "problem": f"cannot be read: {exc.strerror or exc}"})
+                continue
+            if digest != name:
+                report.damaged.append({"object": name, "problem": f"content hashes to {digest[:16]}…"})
+                continue
+            ok_objects[name] = size
+            manifest = _read_manifest(obj)
+            if manifest is not None:
+                manifests.append((name, size, manifest))
+        events = _read_journal(root / JOURNAL_NAME, report)
+        removed = {(e["version"], e["created_ns"]) for e in events if e["event"] == "rm"}
+        chosen: dict[str, tuple[str, int, dict[str, Any]]] = {}
+        for digest, size, m in sorted(manifests, key=lambda t: (t[2]["created_ns"], t[0])):
+            if (m["id"], m["created_ns"]) in removed:
+                report.removed.append(m["id"])
+                continue
+            why = _unproven_because(m, ok_objects)
+            if why:
+                report.unproven.append({"id": m["id"], "manifest": digest, "why": why})
+                continue
+            if m["id"] in chosen:
+                report.unproven.append({"id": m["id"], "manifest": chosen[m["id"]][0],
+                                        "why": "superseded by a newer manifest of the same id"})
+            chosen[m["id"]] = (digest, size, m)
+        pending = sorted(chosen.values(), key=lambda t: (t[2]["created_ns"], t[0]))
+        rows: list[tuple[str, int, dict[str, Any]]] = []
+        done: set[str] = set()
+        progress = True
+        while pending and progress:
+            progress, rest = False, []
+            for item in pending:
+                if all(i in done for i in item[2]["inputs"]):
+                    rows.append(item)
+                    done.add(item[2]["id"])
+                    progress = True
+                else:
+                    rest.append(item)
+            pending = rest
+        for digest, _size, m in pending:
+            missing = [i for i in m["inputs"] if i not in done]
+            report.unproven.append({"id": m["id"], "manifest": digest,
+                                    "why": f"its input(s) {', '.join(missing)} were not recovered"})
+        tags: dict[str, tuple[str, int]] = {}
+        for e in events:
+            if e["event"] == "tag":
+                tags[e["name"]] = (e["version"], e["ns"])
+            elif e["event"] == "untag":
+                tags.pop(e["name"], None)
+        for name, (vid, _ns) in sorted(tags.items()):
+            (report.tags if vid in done else report.tags_lost)[name] = vid
+
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            old = Path(str(catalog_path) + suffix)
+            if old.exists():
+                aside = root / f"{CATALOG_NAME}{suffix}.lost-{stamp}-{secrets.token_hex(2)}"
+                os.rename(old, aside)
+                report.moved_aside.append(str(aside))
+        tmp = root / f".{CATALOG_NAME}.rebuild-{secrets.token_hex(4)}"
+        db = sqlite3.connect(tmp, isolation_level=None)
+        try:
+            db.execute("BEGIN")
+            _create_schema(db)
+            referenced: set[str] = set()
+            for digest, size, m in rows:
+                params = keys.to_plain(m["params"], "")
+                db.execute(
+                    "INSERT INTO versions (id, stage, cache_key, attempt, params, code_version, status, reason, "
+                    "created_ns) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (m["id"], m["stage"], m["cache_key_sha256"], m["attempt"], keys.canonical_json(params),
+                     m["code_version"], m["status"], m.get("reason"), m["created_ns"]))
+                entries = [(a["name"], a["sha256"], a["size"], a["media_type"]) for a in m["artefacts"]]
+                entries.append((MANIFEST_NAME, digest, size, "application/json"))
+                db.executemany("INSERT INTO artefacts (version_id, name, sha256, size, media_type) "
+                               "VALUES (?, ?, ?, ?, ?)", [(m["id"], *e) for e in entries])
+                db.executemany("INSERT INTO lineage (version_id, position, input_id) VALUES (?, ?, ?)",
+                               [(m["id"], i, ref) for i, ref in enumerate(m["inputs"])])
+                referenced.update(e[1] for e in entries)
+                report.versions.append(m["id"])
+            db.executemany("INSERT INTO tags (name, version_id, created_ns) VALUES (?, ?, ?)",
+                           [(n, tags[n][0], tags[n][1]) for n in report.tags])
+            db.execute("COMMIT")
+        finally:
+            db.close()
+        report.n_unreferenced = sum(1 for d in ok_objects if d not in referenced) + len(report.damaged)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.rename(tmp, catalog_path)
+        _fsync_dir(root)
+        cls(root, create=False, stage_prefixes=stage_prefixes).close()  # WAL mode, schema check
+        log.info("rebuilt %s: %d versions, %d unproven", catalog_path, len(report.versions), len(report.unproven))
         return report
 
     def _gc_temp(self, report: GcReport, dry_run: bool) -> None:

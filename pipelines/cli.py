@@ -62,10 +62,13 @@ class AppState:
     store_root: Path
     verbosity: int = 0
 
-    def store(self):
+    def store(self, create: bool = True):
+        """The store at ``store_root``; ``create=False`` (commands that only read) refuses a path
+        that holds no store (one line, exit 1) instead of creating one."""
         from workbench.datasets import Store
+        from workbench.pipelines.stages import STAGE_PREFIXES
 
-        return Store(self.store_root)
+        return Store(self.store_root, create=create, stage_prefixes=STAGE_PREFIXES)
 
 
 def _version_callback(value: bool) -> None:

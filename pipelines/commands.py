@@ -285,7 +285,7 @@ def report(
     """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
     from workbench.pipelines.report import build_report
 
-    result, path = build_report(state(ctx).store(), version, force=force, out_dir=out)
+    result, path = build_report(state(ctx).store(create=False), version, force=force, out_dir=out)
     typer.echo(f"{result.id}\t{path}")
 
 

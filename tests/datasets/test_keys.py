@@ -69,9 +69,10 @@ def test_unserialisable_params_are_refused():
 def test_version_id_is_prefix_and_sha256_of_the_key():
     key = cache_key("acquire", {"k": 1}, ["acq-000000000000"], "0.1")
     expected = hashlib.sha256(key.encode()).hexdigest()[:12]
-    assert make_version_id("acquire", key) == f"acq-{expected}"
+    assert make_version_id("acquire", key) == f"acquire-{expected}"  # default prefix: the stage name
+    assert make_version_id("acquire", key, prefix="acq") == f"acq-{expected}"
     retry = hashlib.sha256((key + "#1").encode()).hexdigest()[:12]
-    assert make_version_id("acquire", key, 1) == f"acq-{retry}"
+    assert make_version_id("acquire", key, 1, "acq") == f"acq-{retry}"
 
 
 def test_key_depends_on_every_part():

@@ -147,7 +147,7 @@ def test_exception_in_the_block_discards_the_draft(tmp_path):
 def test_lineage_is_transitive_with_depth(tmp_path):
     store = Store(tmp_path)
     a1, a2 = _acquire(store, seed=1), _acquire(store, seed=2)
-    with store.draft("identify", {"order": 2}, [a1.id, a2.id[:8]], "0.1") as ident:
+    with store.draft("identify", {"order": 2}, [a1.id, a2.id[:-4]], "0.1") as ident:
         ident.write_json("family", {"n": 2})
     with store.draft("design", {"spec": "x"}, [ident.id], "0.1") as design:
         design.write_json("controller", {"g": [1, 2]})
@@ -172,10 +172,10 @@ def test_resolve_prefix_tag_latest_and_errors(tmp_path):
     store = Store(tmp_path)
     ids = [_acquire(store, seed=s).id for s in range(12)]
     assert store.resolve(ids[0]) == ids[0]
-    unique = next(i for i in ids if sum(j.startswith(i[:6]) for j in ids) == 1)
-    assert store.resolve(unique[:6]) == unique
+    unique = next(i for i in ids if sum(j.startswith(i[:10]) for j in ids) == 1)
+    assert store.resolve(unique[:10]) == unique
     with pytest.raises(AmbiguousIdError) as info:
-        store.resolve("acq-")
+        store.resolve("acquire-")  # an unregistered stage: its ids start with the stage name
     msg = str(info.value)
     assert "\n" not in msg and "ambiguous" in msg and ids[0] in msg
     assert isinstance(info.value, LookupError) and isinstance(info.value, StoreError)

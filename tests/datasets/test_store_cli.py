@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 
 from workbench.datasets import SCHEMA_VERSION, Store
 from workbench.pipelines.cli import app
+from workbench.pipelines.stages import STAGE_PREFIXES
 
 WIDE = {"COLUMNS": "250"}
 
@@ -20,7 +21,7 @@ def _invoke(root, *args, env=None):
 
 
 def _populate(root):
-    store = Store(root)
+    store = Store(root, stage_prefixes=STAGE_PREFIXES)
     ids = []
     for seed in range(3):
         with store.draft("acquire", {"seed": seed}, [], "0.1") as d:
