@@ -1,8 +1,13 @@
-"""Store commands: ``ls``, ``show``, ``lineage``, ``verify``, ``gc``, ``tag``.
+"""Store commands: ``ls``, ``show``, ``lineage``, ``verify``, ``gc``, ``tag``, ``rm``, ``rebuild``.
 
 Each resolves what it needs in the store, prints the result on stdout (a Rich table or tree, or
 ``--json``) and leaves logs to stderr. Store errors (unknown or ambiguous id, bad name, newer
-catalog schema) become one line on stderr and exit code 1 through the group class in ``cli.py``.
+catalog schema, no store at the path, a lost catalog) become one line on stderr and exit code 1
+through the group class in ``cli.py``. None of these commands creates a store.
+
+Nothing is deleted that cannot be rebuilt: every command refuses a store whose catalog is missing
+or empty while ``objects/`` holds objects (``workbench rebuild`` reconstructs it from the
+manifests), and ``gc`` asks for ``--yes`` before deleting more than a healthy store leaves behind.
 """
 
 from __future__ import annotations
@@ -17,6 +22,10 @@ from rich.table import Table
 from rich.tree import Tree
 
 from workbench.pipelines.cli import app, state, stdout
+
+#: ``gc`` without ``--yes`` refuses to delete more objects than this, or more than this share of the store.
+GC_CONFIRM_OBJECTS = 20
+GC_CONFIRM_FRACTION = 0.25
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +50,7 @@ def ls_command(
     as_json: bool = typer.Option(False, "--json", help="Print the catalog as JSON."),
 ) -> None:
     """List the versions in the store, oldest first."""
-    df = state(ctx).store().catalog(stage=stage)
+    df = state(ctx).store(create=False).catalog(stage=stage)
     if as_json:
         records = df.drop(columns=["created"]).assign(created=df["created"].map(lambda t: t.isoformat()))
         _echo_json(records.to_dict(orient="records"))
@@ -70,7 +79,7 @@ def show_command(
     as_json: bool = typer.Option(False, "--json", help="Print as JSON."),
 ) -> None:
     """Show one version: key, status, inputs, tags and artefacts."""
-    info = state(ctx).store().show(ref)
+    info = state(ctx).store(create=False).show(ref)
     if as_json:
         _echo_json(info)
         return
@@ -102,7 +111,7 @@ def lineage_command(
     as_json: bool = typer.Option(False, "--json", help="Print the ancestors as JSON."),
 ) -> None:
     """Show a version and everything it was made from, as a tree."""
-    df = state(ctx).store().lineage(ref)
+    df = state(ctx).store(create=False).lineage(ref)
     if as_json:
         records = df.assign(created=df["created"].map(lambda t: t.isoformat()))
         _echo_json(records.to_dict(orient="records"))
@@ -133,16 +142,22 @@ def verify_command(
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
     """Re-hash stored objects and check the catalog; exit code 1 if anything is wrong."""
-    report = state(ctx).store().verify(ref)
+    report = state(ctx).store(create=False).verify(ref)
     if as_json:
         _echo_json(report.as_dict())
     else:
         for p in report.problems:
             where = f"{p['version']}/{p['artefact']}" if p["version"] else p["object"]
             stdout.print(f"[red]problem[/] {escape(where)}: {escape(p['problem'])}", highlight=False)
+        for vid in report.lost_versions:
+            stdout.print(f"[yellow]not in the catalog[/] {escape(vid)}: its manifest is an unreferenced "
+                         "object (gc would remove it)", highlight=False)
         verdict = "ok" if report.ok else f"{len(report.problems)} problem(s)"
         stdout.print(f"{verdict}: {report.n_versions} version(s), {report.n_artefacts} artefact(s), "
                      f"{_size(report.n_bytes)} checked", highlight=False)
+        if ref is None:
+            stdout.print(f"{len(report.unreferenced)} object(s) no version references "
+                         "(`workbench gc --dry-run` lists what gc would remove)", highlight=False)
     if not report.ok:
         raise typer.Exit(1)
 
@@ -151,10 +166,17 @@ def verify_command(
 def gc_command(
     ctx: typer.Context,
     dry_run: bool = typer.Option(False, "--dry-run", help="Only list what would be removed."),
+    yes: bool = typer.Option(False, "--yes", help=f"Delete even more than {GC_CONFIRM_OBJECTS} objects or "
+                             f"{GC_CONFIRM_FRACTION:.0%} of the store."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
-    """Remove unreferenced objects and stale drafts left by crashed runs."""
-    report = state(ctx).store().gc(dry_run=dry_run)
+    """Remove unreferenced objects and stale drafts left by crashed runs.
+
+    Refuses (deleting nothing) while the catalog is missing, empty or unreadable, and without
+    ``--yes`` when it would delete more than 20 objects or more than 25 % of the store.
+    """
+    limits = {} if yes else {"max_objects": GC_CONFIRM_OBJECTS, "max_fraction": GC_CONFIRM_FRACTION}
+    report = state(ctx).store(create=False).gc(dry_run=dry_run, **limits)
     if as_json:
         _echo_json(report.as_dict())
         return
@@ -163,8 +185,71 @@ def gc_command(
         stdout.print(f"{verb} object {digest}", highlight=False)
     for path in report.temp:
         stdout.print(f"{verb} temp {escape(path)}", highlight=False)
-    stdout.print(f"{verb} {len(report.objects)} object(s) and {len(report.temp)} temp entr(y/ies), "
-                 f"{_size(report.n_bytes)}", highlight=False)
+    stdout.print(f"{verb} {len(report.objects)} of {report.n_objects_total} object(s) and "
+                 f"{len(report.temp)} temp entr(y/ies), {_size(report.n_bytes)}", highlight=False)
+
+
+@app.command("rm")
+def rm_command(
+    ctx: typer.Context,
+    ref: str = typer.Argument(..., metavar="ID", help="Version id, unique prefix, tag or latest:<stage>."),
+    cascade: bool = typer.Option(False, "--cascade", help="Also remove every version made from it."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Only list what would be removed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Remove a version from the catalog; its objects are then garbage for ``workbench gc``.
+
+    Refused while other versions were made from it, unless ``--cascade`` (which lists them all).
+    """
+    report = state(ctx).store(create=False).remove(ref, cascade=cascade, dry_run=dry_run)
+    if as_json:
+        _echo_json(report.as_dict())
+        return
+    verb = "would remove" if dry_run else "removed"
+    for vid in report.versions:
+        stdout.print(f"{verb} {vid}", highlight=False)
+    for name in report.tags:
+        stdout.print(f"{verb} tag {escape(name)}", highlight=False)
+    if not dry_run:
+        stdout.print("their objects are now unreferenced: `workbench gc` removes them", highlight=False)
+
+
+@app.command("rebuild")
+def rebuild_command(
+    ctx: typer.Context,
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Reconstruct a missing, empty or unreadable catalog from the manifests in the objects.
+
+    Every object is re-hashed; versions whose manifest, artefacts or inputs cannot be proven are
+    listed, never invented. Tags come from the store's journal (stores older than the journal lose
+    their tags). The old catalog file is moved aside, not deleted. Exit code 1 if anything could
+    not be recovered.
+    """
+    from workbench.datasets import Store
+    from workbench.pipelines.stages import STAGE_PREFIXES
+
+    report = Store.rebuild(state(ctx).store_root, stage_prefixes=STAGE_PREFIXES)
+    if as_json:
+        _echo_json(report.as_dict())
+    else:
+        for path in report.moved_aside:
+            stdout.print(f"moved the old catalog aside: {escape(path)}", highlight=False)
+        for d in report.damaged:
+            stdout.print(f"[red]damaged object[/] {d['object']}: {escape(d['problem'])}", highlight=False)
+        for u in report.unproven:
+            stdout.print(f"[red]not recovered[/] {escape(u['id'])}: {escape(u['why'])}", highlight=False)
+        for name, vid in report.tags_lost.items():
+            stdout.print(f"[yellow]tag lost[/] {escape(name)} -> {escape(vid)} (version not recovered)",
+                         highlight=False)
+        for line in report.problems:
+            stdout.print(f"[yellow]journal[/] {escape(line)}", highlight=False)
+        stdout.print(f"rebuilt: {len(report.versions)} version(s) and {len(report.tags)} tag(s) from "
+                     f"{report.n_objects} object(s); {len(report.unproven)} manifest(s) not recovered, "
+                     f"{len(report.removed)} removed with rm; {report.n_unreferenced} object(s) are "
+                     "unreferenced (`workbench gc` would remove them)", highlight=False)
+    if not report.ok:
+        raise typer.Exit(1)
 
 
 @app.command("tag")
@@ -175,5 +260,5 @@ def tag_command(
     move: bool = typer.Option(False, "--move", help="Move the tag if it already points elsewhere."),
 ) -> None:
     """Give a version a name (e.g. ``baseline``) usable wherever an id is."""
-    vid = state(ctx).store().tag(ref, name, move=move)
+    vid = state(ctx).store(create=False).tag(ref, name, move=move)
     stdout.print(f"{escape(name)} -> {vid}", highlight=False)
