@@ -325,7 +325,7 @@ def _count_versions(catalog_path: Path) -> int:
         db.close()
 
 
-def _read_journal(path: Path, report: RebuildReport) -> list[dict[str, Any]]:
+def _read_journal(path: Path, report: RebuildReport | None = None) -> list[dict[str, Any]]:
     """The events of ``journal.jsonl`` that are well formed (others are noted in ``report.problems``)."""
     required = {"tag": ("name", "version", "ns"), "untag": ("name", "ns"), "rm": ("version", "created_ns", "ns")}
     events: list[dict[str, Any]] = []
@@ -337,10 +337,12 @@ def _read_journal(path: Path, report: RebuildReport) -> list[dict[str, Any]]:
         try:
             e = json.loads(line)
         except ValueError:
-            report.problems.append(f"{path.name} line {n}: not JSON (ignored)")
+            if report is not None:
+                report.problems.append(f"{path.name} line {n}: not JSON (ignored)")
             continue
         if not isinstance(e, dict) or e.get("event") not in required or any(k not in e for k in required[e["event"]]):
-            report.problems.append(f"{path.name} line {n}: not a tag, untag or rm event (ignored)")
+            if report is not None:
+                report.problems.append(f"{path.name} line {n}: not a tag, untag or rm event (ignored)")
             continue
         events.append(e)
     return events
@@ -1262,7 +1264,8 @@ class Store:
         owner still holds its lock is left alone. Nothing is deleted (:class:`CatalogLostError`)
         when the catalog file was deleted, emptied or replaced since the store was opened, nor
         (:class:`GcRefusedError`) when more than ``max_objects`` objects or more than
-        ``max_fraction`` of all objects would go (the CLI sets both unless ``--yes``).
+        ``max_fraction`` of all objects would go (the CLI sets both unless ``--yes``); objects of
+        versions removed with :meth:`remove` (found through the journal) do not count.
         """
         report = GcReport(dry_run=dry_run)
         tx = (contextlib.nullcontext(self._db) if dry_run and self.readonly
@@ -1285,7 +1288,7 @@ class Store:
                     report.n_bytes += obj.stat().st_size
                     doomed.append(obj)
             report.n_objects_total = n_total
-            n = len(doomed)
+            n = len(doomed) - len(self._removed_objects(doomed))
             if not dry_run and n:
                 if max_objects is not None and n > max_objects:
                     raise GcRefusedError(n, n_total, f"more than {max_objects} objects")
@@ -1473,6 +1476,19 @@ class Store:
         cls(root, create=False, stage_prefixes=stage_prefixes).close()  # WAL mode, schema check
         log.info("rebuilt %s: %d versions, %d unproven", catalog_path, len(report.versions), len(report.unproven))
         return report
+
+    def _removed_objects(self, doomed: Sequence[Path]) -> set[str]:
+        """Digests among ``doomed`` that belong to versions removed with :meth:`remove`."""
+        removed = {(e["version"], e["created_ns"]) for e in _read_journal(self.journal_path) if e["event"] == "rm"}
+        out: set[str] = set()
+        if not removed:
+            return out
+        for obj in doomed:
+            m = _read_manifest(obj)
+            if m is not None and (m["id"], m["created_ns"]) in removed:
+                out.add(obj.parent.name + obj.name)
+                out.update(str(a.get("sha256")) for a in m["artefacts"] if isinstance(a, dict))
+        return out & {obj.parent.name + obj.name for obj in doomed}
 
     def _gc_temp(self, report: GcReport, dry_run: bool) -> None:
         now = time.time()

@@ -173,7 +173,8 @@ def gc_command(
     """Remove unreferenced objects and stale drafts left by crashed runs.
 
     Refuses (deleting nothing) while the catalog is missing, empty or unreadable, and without
-    ``--yes`` when it would delete more than 20 objects or more than 25 % of the store.
+    ``--yes`` when it would delete more than 20 objects or more than 25 % of the store (not counting
+    the objects of versions removed with ``workbench rm``).
     """
     limits = {} if yes else {"max_objects": GC_CONFIRM_OBJECTS, "max_fraction": GC_CONFIRM_FRACTION}
     report = state(ctx).store(create=False).gc(dry_run=dry_run, **limits)

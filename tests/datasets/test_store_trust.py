@@ -300,8 +300,11 @@ def readonly_mount(tmp_path):
     if not ok:
         subprocess.run(["umount", str(ro)], capture_output=True)
         pytest.skip("cannot make a read-only bind mount here")
-    yield rw, ro
-    subprocess.run(["umount", str(ro)], capture_output=True)
+    try:
+        yield rw, ro
+    finally:
+        if subprocess.run(["umount", str(ro)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "-l", str(ro)], capture_output=True)
 
 
 def test_a_store_on_a_read_only_mount_is_listed_shown_verified_and_loaded(readonly_mount):
@@ -313,6 +316,8 @@ def test_a_store_on_a_read_only_mount_is_listed_shown_verified_and_loaded(readon
     assert store.load(ids["a2"]).json["plan"] == {"seed": 2}
     with pytest.raises(ReadOnlyStoreError):
         store.tag(ids["a1"], "x")
+    store.close()
+    assert sorted(p.name for p in (rw / "store").iterdir()) == ["catalog.sqlite", "journal.jsonl", "objects", "tmp"]
 
 
 # -- 6. repair and removal ---------------------------------------------------------------------
@@ -369,7 +374,7 @@ def test_rm_refuses_a_version_in_use_unless_cascade(tmp_path):
     assert report.versions == dry.versions
     assert store.catalog()["id"].tolist() == [ids["a2"], ids["bad"]] and "baseline" not in store.tags()
     assert store.verify().ok and len(store.verify().unreferenced) > 0
-    collected = store.gc()
+    collected = store.gc(max_objects=0)  # objects of removed versions are expected garbage
     assert store.verify().unreferenced == [] and len(collected.objects) > 0
     assert store.remove(ids["bad"]).versions == [ids["bad"]]
     # removed versions stay removed through a rebuild; the rest comes back
