@@ -3,8 +3,10 @@
 Layout under ``root``::
 
     catalog.sqlite          versions, artefacts, lineage, tags, meta(schema_version) — WAL, synchronous=FULL
-    objects/ab/cdef…        immutable artefact bytes, named by their sha256 (read-only files)
-    tmp/draft-<id>-<rnd>/   a draft being written (same filesystem as objects/, so rename is atomic)
+    objects/ab/cdef…        immutable artefact bytes, named by their sha256 (read-only files); each
+                            version's manifest.json is one of them, so the catalog can be rebuilt
+    journal.jsonl           tag, untag and rm events (one JSON object a line, fsynced), for rebuild
+    tmp/draft-<id>-<rnd>/   a draft being written (normally on the filesystem of objects/: rename is atomic)
     tmp/draft-<id>-<rnd>.lock   held (flock) by the process that owns the draft; gc skips locked drafts
 
 Publishing (leaving a :meth:`Store.draft` block) hashes and fsyncs every draft file, writes
@@ -13,9 +15,21 @@ Publishing (leaving a :meth:`Store.draft` block) hashes and fsyncs every draft f
 ``COMMIT`` is the only point at which the version becomes visible. A crash before it leaves only
 unreferenced objects and a stale draft, which :meth:`Store.gc` removes.
 
+Nothing is deleted that cannot be rebuilt: a store whose catalog is missing, empty or not SQLite
+while ``objects/`` holds objects is refused (:class:`CatalogLostError`) by every constructor mode —
+a fresh catalog would make every object garbage — until :meth:`Store.rebuild` reconstructs it from
+the manifests (re-hashing every object; versions it cannot prove are listed, not invented).
+:meth:`Store.gc` can be told how much it may delete (``max_objects``, ``max_fraction``).
+``Store(root, create=False)`` / :meth:`Store.open` never create anything (:class:`NoStoreError`);
+a store whose folder or catalog is not writable opens read-only (SQLite ``mode=ro``, or
+``immutable=1`` when not even the WAL index can be created) and refuses writes with
+:class:`ReadOnlyStoreError`. Publishing work that is already complete re-hashes that version's
+objects and rewrites the missing or damaged ones from the new draft (``Draft.repaired``).
+Moving files into ``objects/`` falls back to copy + fsync + rename when it is on another filesystem.
+
 Version ids come from the cache key alone (see :mod:`workbench.datasets.keys`): the same stage,
 parameters, inputs and code version give the same id, and publishing it again is a cache hit that
-writes nothing. Only ``complete`` versions are cache hits; a retry of work whose earlier version was
+writes no new version. Only ``complete`` versions are cache hits; a retry of work whose earlier version was
 ``aborted`` or ``incomplete`` gets the id of the next attempt, so nothing is ever overwritten.
 """
 
@@ -705,14 +719,20 @@ class RebuildReport:
 
 
 class Store:
-    """The artefact store at ``root`` (created with its catalog if missing).
+    """The artefact store at ``root``.
+
+    ``create=True`` (the default, also :meth:`create`) makes the folders and catalog when there is
+    no store yet; ``create=False`` (:meth:`open`) raises :class:`NoStoreError` instead and creates
+    nothing. ``stage_prefixes`` (stage name → id prefix, e.g. ``{"acquire": "acq"}``) are the
+    caller's short prefixes for stages this store has no versions of yet (default: the stage name).
 
     >>> store = Store(tmp_path)                                          # doctest: +SKIP
     >>> with store.draft("acquire", {"stiffness_n_per_m": 1e5}, [], "0.1.0") as d:
     ...     d.write_table("samples", df, units={"force_n": "N"})
     >>> store.load(d.id).tables["samples"]
 
-    Raises :class:`SchemaVersionError` for a catalog written by a newer schema.
+    Raises :class:`SchemaVersionError` for a catalog written by a newer schema and
+    :class:`CatalogLostError` for a missing, empty or unreadable catalog beside stored objects.
     """
 
     def __init__(self, root: Path | str, *, create: bool = True,
@@ -1125,8 +1145,8 @@ class Store:
     def catalog(self, stage: str | None = None) -> pd.DataFrame:
         """One row per version, oldest first: stage, id, created (UTC), status, reason, code_version,
         attempt, params (dict), inputs (list of ids), tags (list), latest (bool), n_artefacts, size_bytes."""
-        where, args = "", ()
-        args_t: tuple[str, ...] = args
+        where = ""
+        args_t: tuple[str, ...] = ()
         if stage is not None:
             keys.check_stage(stage)
             where, args_t = "WHERE v.stage = ?", (stage,)
