@@ -750,7 +750,7 @@ class Store:
             n_objects = _count_objects(self.objects_dir)
             if n_objects:
                 raise CatalogLostError(self.catalog_path, state, n_objects)
-            if state == "unreadable":
+            if state.startswith("unreadable"):
                 raise StoreError(f"catalog {self.catalog_path} cannot be opened: it is not an SQLite "
                                  "database (and objects/ is empty: nothing to rebuild from)")
             if not create:
@@ -773,6 +773,7 @@ class Store:
                 self._db.execute("PRAGMA journal_mode=WAL")
                 self._db.execute("PRAGMA synchronous=FULL")
             self._db.execute("PRAGMA foreign_keys=ON")
+            self._catalog_inode: int | None = None
             self._init_schema()
             self._catalog_inode = os.stat(self.catalog_path).st_ino
         except sqlite3.DatabaseError as exc:
@@ -842,6 +843,8 @@ class Store:
         self._require_writable(what)
         self._db.execute("BEGIN IMMEDIATE")
         try:
+            if self._catalog_inode is not None:
+                self._check_catalog_in_place()
             yield self._db
         except BaseException:
             self._db.execute("ROLLBACK")
@@ -1291,7 +1294,7 @@ class Store:
         tx = (contextlib.nullcontext(self._db) if dry_run and self.readonly
               else self._transaction("collect garbage"))
         with tx as db:
-            self._check_catalog_in_place()
+            self._check_catalog_in_place()  # (again: the read-only dry run has no transaction)
             referenced = {r[0] for r in db.execute("SELECT DISTINCT sha256 FROM artefacts")}
             doomed: list[Path] = []
             n_total = 0

@@ -480,3 +480,15 @@ def test_a_store_keeps_the_prefix_its_versions_have(tmp_path):
         assert _acquire(again, 7).id.startswith("acq-")
     with pytest.raises(InvalidNameError, match="stage prefix"):
         Store(tmp_path, stage_prefixes={"acquire": "Bad-"})
+
+
+def test_no_write_goes_to_a_catalog_deleted_under_an_open_store(tmp_path):
+    ids = _build(tmp_path)
+    store = Store(tmp_path)
+    _delete_catalog(tmp_path)
+    for call in (lambda: _acquire(store, 42), lambda: store.tag(ids["a1"], "late"),
+                 lambda: store.remove(ids["val"])):
+        with pytest.raises(CatalogLostError, match="workbench rebuild"):
+            call()
+    assert not (tmp_path / "catalog.sqlite").exists()
+    assert len(Store.rebuild(tmp_path).versions) == len(ids)
