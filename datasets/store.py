@@ -192,6 +192,8 @@ def _object_ok(path: Path, digest: str, size: int) -> bool:
         return False
 
 
+_NO_STORE_HINT = ("; point --store (or WORKBENCH_STORE) at an existing store, or run a command that writes "
+                  "(e.g. `workbench acquire`) to create one here")
 _MANIFEST_KEYS = {"id": str, "stage": str, "params": dict, "inputs": list, "code_version": str,
                   "cache_key_sha256": str, "attempt": int, "status": str, "created_ns": int, "artefacts": list}
 _MAX_MANIFEST_BYTES = 64 << 20
@@ -754,7 +756,7 @@ class Store:
                 raise StoreError(f"catalog {self.catalog_path} cannot be opened: it is not an SQLite "
                                  "database (and objects/ is empty: nothing to rebuild from)")
             if not create:
-                raise NoStoreError(self.root, "; a command that writes (e.g. `workbench acquire`) creates one")
+                raise NoStoreError(self.root, _NO_STORE_HINT)
         self.readonly = not _writable(self.root, self.catalog_path)
         if self.readonly and state != "ok":
             raise StoreError(f"cannot create the store at {self.root}: the folder is not writable")
@@ -805,7 +807,7 @@ class Store:
         if n_objects:
             raise CatalogLostError(self.catalog_path, "empty (it has no tables)", n_objects)
         if not self._create:
-            raise NoStoreError(self.root, "; a command that writes (e.g. `workbench acquire`) creates one")
+            raise NoStoreError(self.root, _NO_STORE_HINT)
         if self.readonly:
             raise StoreError(f"cannot create the store at {self.root}: the folder is not writable")
         with self._transaction():
