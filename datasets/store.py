@@ -1457,6 +1457,8 @@ class Store:
                 tags[e["name"]] = (e["version"], e["ns"])
             elif e["event"] == "untag":
                 tags.pop(e["name"], None)
+            else:  # rm: its tags went with it
+                tags = {n: t for n, t in tags.items() if t[0] != e["version"]}
         for name, (vid, _ns) in sorted(tags.items()):
             (report.tags if vid in done else report.tags_lost)[name] = vid
 

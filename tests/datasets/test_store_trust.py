@@ -380,8 +380,9 @@ def test_rm_refuses_a_version_in_use_unless_cascade(tmp_path):
     # removed versions stay removed through a rebuild; the rest comes back
     store.close()
     _delete_catalog(tmp_path)
-    _acquire_dir = Store.rebuild(tmp_path)
-    assert _acquire_dir.versions == [ids["a2"]] and ids["bad"] in _acquire_dir.removed
+    rebuilt = Store.rebuild(tmp_path)
+    assert rebuilt.versions == [ids["a2"]] and ids["bad"] in rebuilt.removed
+    assert rebuilt.ok and rebuilt.tags == {"first": ids["a2"]}  # baseline went with idn
 
 
 def test_a_removed_version_can_be_published_again(tmp_path):
