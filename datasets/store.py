@@ -1375,7 +1375,8 @@ class Store:
         return report
 
     @classmethod
-    def rebuild(cls, root: Path | str, *, stage_prefixes: Mapping[str, str] | None = None) -> RebuildReport:
+    def rebuild(cls, root: Path | str, *, stage_prefixes: Mapping[str, str] | None = None,
+                force: bool = False) -> RebuildReport:
         """Reconstruct a missing, empty or unreadable catalog from the manifests in ``objects/``.
 
         Every object is re-hashed. A manifest makes a version only when it is proven: its cache key
@@ -1384,17 +1385,20 @@ class Store:
         listed in ``unproven`` with the reason, never invented. Tags come from ``journal.jsonl``
         (stores written before the journal existed lose their tags); versions removed with
         :meth:`remove` stay removed. An existing catalog file is moved aside, never deleted.
-        Refused (:class:`StoreError`) when the catalog is readable and holds versions.
+        Refused (:class:`StoreError`) when the catalog is readable and holds versions, unless
+        ``force`` (e.g. to restore versions :meth:`verify` lists in ``lost_versions``); no other
+        process may use the store meanwhile.
         """
         root = Path(root)
         catalog_path = root / CATALOG_NAME
         objects_dir = root / "objects"
         state = _catalog_state(catalog_path)
-        if state == "ok":
+        if state == "ok" and not force:
             n_versions = _count_versions(catalog_path)
             if n_versions:
                 raise StoreError(f"catalog {catalog_path} is readable and holds {n_versions} version(s): "
-                                 "nothing to rebuild (`workbench verify` checks the store)")
+                                 "nothing to rebuild (`workbench verify` checks the store; "
+                                 "`workbench rebuild --force` rebuilds it anyway, moving it aside)")
         n_objects = _count_objects(objects_dir)
         if state == "missing" and n_objects == 0:
             raise NoStoreError(root, ": nothing to rebuild from")

@@ -151,7 +151,7 @@ def verify_command(
             stdout.print(f"[red]problem[/] {escape(where)}: {escape(p['problem'])}", highlight=False)
         for vid in report.lost_versions:
             stdout.print(f"[yellow]not in the catalog[/] {escape(vid)}: its manifest is an unreferenced "
-                         "object (gc would remove it)", highlight=False)
+                         "object (gc would remove it; `workbench rebuild --force` restores it)", highlight=False)
         verdict = "ok" if report.ok else f"{len(report.problems)} problem(s)"
         stdout.print(f"{verdict}: {report.n_versions} version(s), {report.n_artefacts} artefact(s), "
                      f"{_size(report.n_bytes)} checked", highlight=False)
@@ -218,6 +218,8 @@ def rm_command(
 @app.command("rebuild")
 def rebuild_command(
     ctx: typer.Context,
+    force: bool = typer.Option(False, "--force", help="Rebuild even a readable catalog that holds versions "
+                               "(it is moved aside); stop every other workbench on this store first."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
     """Reconstruct a missing, empty or unreadable catalog from the manifests in the objects.
@@ -230,7 +232,7 @@ def rebuild_command(
     from workbench.datasets import Store
     from workbench.pipelines.stages import STAGE_PREFIXES
 
-    report = Store.rebuild(state(ctx).store_root, stage_prefixes=STAGE_PREFIXES)
+    report = Store.rebuild(state(ctx).store_root, stage_prefixes=STAGE_PREFIXES, force=force)
     if as_json:
         _echo_json(report.as_dict())
     else:

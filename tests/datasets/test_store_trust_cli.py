@@ -152,6 +152,24 @@ def test_gc_refuses_a_share_of_the_store_above_the_fraction(tmp_path):
     assert f"would delete {n} of the {n}" in line and "25%" in line
     assert len(_objects(tmp_path)) == n
     assert "not in the catalog" in _invoke(tmp_path, "verify").stdout
+    assert _invoke(tmp_path, "rebuild").exit_code == 0  # an empty catalog: no --force needed
+    assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == [*ids, ident, design]
+
+
+def test_rebuild_force_restores_versions_lost_from_a_readable_catalog(tmp_path):
+    ids, ident, design = _populate(tmp_path)
+    import sqlite3
+    db = sqlite3.connect(tmp_path / "catalog.sqlite")
+    for table in ("lineage", "artefacts", "versions"):
+        db.execute(f"DELETE FROM {table} WHERE {'id' if table == 'versions' else 'version_id'} = ?", (design,))
+    db.commit()
+    db.close()
+    assert f"not in the catalog {design}" in _invoke(tmp_path, "verify").stdout
+    assert "--force" in _one_line_error(_invoke(tmp_path, "rebuild"))
+    result = _invoke(tmp_path, "rebuild", "--force")
+    assert result.exit_code == 0 and "moved the old catalog aside" in result.stdout
+    assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == [*ids, ident, design]
+    assert "0 object(s) no version references" in _invoke(tmp_path, "verify").stdout
 
 
 def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path):
