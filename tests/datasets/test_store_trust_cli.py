@@ -206,3 +206,29 @@ def test_a_read_only_store_still_lists_shows_and_verifies(tmp_path, monkeypatch)
     assert "read-only" in _one_line_error(_invoke(tmp_path, "tag", ident, "baseline"))
     assert "read-only" in _one_line_error(_invoke(tmp_path, "gc"))
     assert os.access(tmp_path, os.W_OK)  # (root: the permission bits would not have stopped us)
+
+
+def test_force_on_a_stage_repairs_what_it_can_and_names_rm_for_the_rest(tmp_path):
+    """``acquire --force`` after damage: the parquet table comes back bit for bit and is rewritten;
+    the recording carries the run's wall time, so a rerun cannot reproduce it and says so."""
+    short = ["-q", "acquire", "--prbs-bits", "5", "--prbs-periods", "2", "-k", "50000"]
+    first = _invoke(tmp_path, *short)
+    assert first.exit_code == 0, first.output
+    vid = first.stdout.split()[0]
+    store = Store(tmp_path)
+    samples = store.artefact_path(vid, "samples.parquet")
+    samples.unlink()
+    assert not store.verify().ok
+    cached = _invoke(tmp_path, *short)  # without --force: a cache hit that reads nothing
+    assert cached.exit_code == 0 and "cached" in cached.stdout and not samples.exists()
+    forced = _invoke(tmp_path, *short, "--force")
+    assert forced.exit_code == 0, forced.output
+    assert forced.stdout.split()[0] == vid and samples.is_file() and store.verify().ok
+    recording = store.artefact_path(vid, "recording.mcap")
+    os.chmod(recording, 0o644)
+    recording.write_bytes(recording.read_bytes()[:-10])
+    line = _one_line_error(_invoke(tmp_path, *short, "--force"))
+    assert "recording.mcap" in line and f"workbench rm {vid}" in line
+    assert _invoke(tmp_path, "rm", vid).exit_code == 0
+    again = _invoke(tmp_path, *short)
+    assert again.exit_code == 0 and again.stdout.split()[0] == vid and store.verify().ok
