@@ -52,9 +52,7 @@ import urllib.parse
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from workbench.datasets import keys
 from workbench.datasets.errors import (
@@ -72,8 +70,11 @@ from workbench.datasets.errors import (
     UnknownIdError,
     VersionInUseError,
 )
-from workbench.datasets.mcap_io import McapData, McapRecorder, McapRecording, open_mcap, read_mcap
-from workbench.datasets.parquet_io import read_table, write_table
+
+if TYPE_CHECKING:  # pandas, pyarrow and mcap load only when a table or recording is touched
+    import pandas as pd
+
+    from workbench.datasets.mcap_io import McapData, McapRecorder, McapRecording
 
 log = logging.getLogger(__name__)
 
@@ -382,6 +383,23 @@ def _unproven_because(m: Mapping[str, Any], ok_objects: Mapping[str, int]) -> st
     return ""
 
 
+def _read_table(path: Path, **kwargs: Any) -> pd.DataFrame:
+    from workbench.datasets.parquet_io import read_table
+
+    return read_table(path, **kwargs)
+
+
+def _iso_utc(ns: int) -> str:
+    """ISO 8601 of epoch nanoseconds in UTC, with the nanoseconds (what pandas' Timestamp writes)."""
+    import datetime
+
+    seconds, frac = divmod(int(ns), 1_000_000_000)
+    base = datetime.datetime.fromtimestamp(seconds, tz=datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S")
+    if frac:
+        base += f".{frac:09d}" if frac % 1000 else f".{frac // 1000:06d}"
+    return base + "+00:00"
+
+
 class _Lazy(Mapping):
     """A read-only mapping whose values are loaded on first access and then kept."""
 
@@ -442,7 +460,7 @@ class Version:
         self._tables = by_suffix(".parquet")
         self._recordings = by_suffix(".mcap")
         self._json = by_suffix(".json")
-        self.tables = _Lazy(list(self._tables), lambda k: read_table(self._checked(self._tables[k]),
+        self.tables = _Lazy(list(self._tables), lambda k: _read_table(self._checked(self._tables[k]),
                                                                      label=self._label(self._tables[k])))
         self.recordings = _Lazy(list(self._recordings), self._recording)
         self.json = _Lazy(list(self._json), lambda k: self._read_json(self._json[k]))
@@ -472,6 +490,8 @@ class Version:
     def _recording(self, key: str) -> McapRecording:
         """Recording ``key`` opened and checked; its channels decode one at a time, on access."""
         full = self._recordings[key]
+        from workbench.datasets.mcap_io import open_mcap
+
         return open_mcap(self._checked(full), label=self._label(full))
 
     def mcap(self, name: str) -> McapData:
@@ -481,6 +501,8 @@ class Version:
             raise UnknownArtefactError(self.id, name, sorted(self.artefacts))
         if key not in self._mcap:
             full = self._recordings[key]
+            from workbench.datasets.mcap_io import read_mcap
+
             self._mcap[key] = read_mcap(self._checked(full), label=self._label(full))
         return self._mcap[key]
 
@@ -547,6 +569,8 @@ class Draft:
         """``name.parquet`` from ``df`` (see :func:`workbench.datasets.parquet_io.write_table`)."""
         path = self._claim(name, ".parquet")
         with self._releasing_on_error(path):
+            from workbench.datasets.parquet_io import write_table
+
             return write_table(path, df, units=units, run_id=self.id, stage=self.stage,
                                code_version=self.code_version, meta=meta)
 
@@ -573,6 +597,8 @@ class Draft:
                 "code_version": self.code_version, "attempt": self.attempt}
         head.update(dict(manifest or {}))
         session = {"version_id": self.id, "stage": self.stage, **dict(session or {})}
+        from workbench.datasets.mcap_io import McapRecorder
+
         rec = McapRecorder(path, session=session, manifest=head, **options)
         self._open_recordings.append(rec)
         try:
@@ -1154,6 +1180,8 @@ class Store:
 
     # -- reading -----------------------------------------------------------------------------
     def catalog(self, stage: str | None = None) -> pd.DataFrame:
+        import pandas as pd
+
         """One row per version, oldest first: stage, id, created (UTC), status, reason, code_version,
         attempt, params (dict), inputs (list of ids), tags (list), latest (bool), n_artefacts, size_bytes."""
         where = ""
@@ -1180,7 +1208,7 @@ class Store:
         info = dict(row)
         for k in ("params", "inputs", "tags"):
             info[k] = json.loads(info[k])
-        info["created"] = pd.Timestamp(info["created_ns"], unit="ns", tz="UTC").isoformat()
+        info["created"] = _iso_utc(info["created_ns"])
         info["latest"] = self._latest(info["stage"]) == vid
         return info
 
@@ -1214,6 +1242,8 @@ class Store:
         return info
 
     def lineage(self, ref: str) -> pd.DataFrame:
+        import pandas as pd
+
         """``ref`` (depth 0) and all its ancestors (depth = shortest path), each with its inputs."""
         vid = self.resolve(ref)
         depth = {vid: 0}
