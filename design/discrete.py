@@ -178,3 +178,65 @@ class QftController:
         self._v[0] = v
         self._u[0] = u
         return u
+
+    def to_state_space(self) -> dict[str, np.ndarray | float]:
+        """The realisation of :meth:`step` as plain arrays, for the rig's compiled closed loop
+        (the fields of ``workbench.rig.closed_loop.ControllerStateSpace``).
+
+        The states are the past values of the difference equations above (direct form I), so the
+        bumpless :meth:`reset` is exact and the compiled loop sums the same products in the same
+        groups as :meth:`step`: prefilter x_f = [r_{k-1}, ..., rf_{k-1}, ...] with
+
+            r_f = (fb . [r_k, r_{k-1}, ...]) - (fa[1:] . [rf_{k-1}, ...]),
+
+        controller x = [e_{k-1}, ..., u_{k-1}, ..., (u - v)_{k-1}, ...] with inputs (r_f, y, e)
+
+            v_k = (b . [e_k, e_{k-1}, ...] - a[1:] . [u_{k-1}, ...]) + c[1:] . [(u - v)_{k-1}, ...]
+
+        (the observer-form anti-windup), and e_k, u_k, u_k - v_k shift in.
+        """
+        fb, fa = self._fb, self._fa
+        mr, mf = len(fb) - 1, len(fa) - 1
+        nf = mr + mf
+        f_a = np.zeros((nf, nf))
+        f_b = np.zeros(nf)
+        f_e = np.zeros(nf)
+        f_c = np.zeros((2, nf))
+        f_c[0, :mr] = fb[1:]
+        f_c[1, mr:] = fa[1:]
+        if mr:
+            f_b[0] = 1.0               # r_k shifts in
+        if mf:
+            f_e[mr] = 1.0              # r_f,k shifts in
+        for i in range(1, mr):
+            f_a[i, i - 1] = 1.0
+        for i in range(1, mf):
+            f_a[mr + i, mr + i - 1] = 1.0
+        dc = float(np.sum(self._fb) / np.sum(self._fa))
+        f_x0 = np.r_[np.ones(mr), np.full(mf, dc)]
+        b, a, c = self._b, self._a, self._c
+        m = len(a) - 1
+        n = 3 * m
+        ss_a = np.zeros((n, n))
+        ss_b = np.zeros((n, 3))
+        ss_c = np.zeros((3, n))
+        b_u = np.zeros(n)
+        b_aw = np.zeros(n)
+        x0 = np.zeros((n, 3))
+        if m:
+            ss_c[0, :m] = b[1:]
+            ss_c[1, m:2 * m] = a[1:]
+            ss_c[2, 2 * m:] = c[1:]
+            ss_b[0, 2] = 1.0           # e_k shifts in
+            b_u[m] = 1.0               # u_k
+            b_aw[2 * m] = 1.0          # u_k - v_k
+            x0[:m] = (dc, -1.0, 0.0)   # e = dc r0 - y0
+            x0[m:2 * m, 2] = 1.0       # u = u0 (and u - v = 0)
+        for block in range(3):
+            for i in range(1, m):
+                ss_a[block * m + i, block * m + i - 1] = 1.0
+        return {"ts_s": self._ts, "duty_min": self.duty_limits[0], "duty_max": self.duty_limits[1],
+                "f_a": f_a, "f_b": f_b, "f_c": f_c, "f_d": float(fb[0]), "f_e": f_e, "f_x0": f_x0,
+                "a": ss_a, "b": ss_b, "c": ss_c, "d": np.array([0.0, 0.0, b[0]]),
+                "b_v": np.zeros(n), "b_u": b_u, "b_aw": b_aw, "x0": x0, "hold": np.zeros(n, dtype=bool),
+                "x_min": np.full(n, -np.inf), "x_max": np.full(n, np.inf)}

@@ -37,6 +37,7 @@ import math
 import numbers
 
 import control
+import numpy as np
 
 from workbench.design.errors import SpecError
 
@@ -160,6 +161,41 @@ class PidController:
             self.integral = min(max(self.integral, lo), hi)
         self.duty_unsat = v
         return u
+
+    def to_state_space(self) -> dict[str, np.ndarray | float]:
+        """The realisation of :meth:`step` as plain arrays, for the rig's compiled closed loop
+        (the fields of ``workbench.rig.closed_loop.ControllerStateSpace``).
+
+        No prefilter; states x = [I_{k-1}, D_{k-1}, x_{k-1}] (integral, derivative, previous
+        derivative input), inputs (r, y, e = r - y), derivative input x_k = -y or e:
+
+            v = kp e + (I + ki Ts e) + (pole D + gain (x_k - x_{k-1}))
+            I <- I + ki Ts e + g_aw (u - v)      (back-calculation; held when clamping)
+            D <- pole D + gain (x_k - x_{k-1}),   x_{k-1} <- x_k
+
+        with the integrator limited to the duty limits whenever anti-windup is on.
+        """
+        on_error = self.derivative_on == "error"
+        x_w = np.array([0.0, 0.0, 1.0]) if on_error else np.array([0.0, -1.0, 0.0])  # x_k in terms of w
+        kits = self.ki * self._ts_s
+        pole, gain = self._d_pole, self._d_gain
+        lo, hi = self.duty_limits
+        integrating = self.ki > 0
+        b_aw = self._aw_gain if integrating and self.anti_windup == "back_calculation" else 0.0
+        limited = self.anti_windup is not None
+        c = np.zeros((3, 3))
+        c[0] = (1.0, pole, -gain)
+        return {"ts_s": self._ts_s, "duty_min": lo, "duty_max": hi,
+                "f_a": np.zeros((0, 0)), "f_b": np.zeros(0), "f_c": np.zeros((2, 0)), "f_d": 1.0,
+                "f_e": np.zeros(0), "f_x0": np.zeros(0),
+                "a": np.array([[1.0, 0.0, 0.0], [0.0, pole, -gain], [0.0, 0.0, 0.0]]),
+                "b": np.array([[0.0, 0.0, kits], gain * x_w, x_w]),
+                "c": c, "d": np.array([0.0, 0.0, self.kp + kits]) + gain * x_w,
+                "b_v": np.zeros(3), "b_u": np.zeros(3), "b_aw": np.array([b_aw, 0.0, 0.0]),
+                "x0": np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0 if on_error else 0.0, -1.0, 0.0]]),
+                "hold": np.array([integrating and self.anti_windup == "clamp", False, False]),
+                "x_min": np.array([lo if limited else -np.inf, -np.inf, -np.inf]),
+                "x_max": np.array([hi if limited else np.inf, np.inf, np.inf])}
 
     def to_tf(self) -> control.TransferFunction:
         """The continuous law kp + ki/s + kd s/(Tf s + 1), duty per N (filter as configured)."""

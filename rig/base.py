@@ -13,10 +13,14 @@ position in m, power in W, duty as a fraction in [-1, 1].
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:  # the compiled loop's types (numba kernels load only when a loop runs)
+    from workbench.rig.closed_loop import PlantSnapshot
 
 #: Channels every rig sample carries, in this order, with their SI unit.
 CHANNEL_UNITS: dict[str, str] = {
@@ -124,6 +128,64 @@ class Rig(Protocol):
         ...
 
 
+# --- optional rig capabilities --------------------------------------------------------------
+# Small protocols a rig may implement on top of :class:`Rig`; callers test them with
+# ``isinstance(rig, HasEquilibrium)`` (structural: no inheritance needed). Python 3.11's
+# ``isinstance`` reads each member (``hasattr``), so a property that raises before ``start``
+# (e.g. ``equilibrium_duty``) must be tested after ``start``.
+
+@runtime_checkable
+class HasEquilibrium(Protocol):
+    """A rig that knows the duty holding its starting equilibrium (for a bumpless start)."""
+
+    @property
+    def equilibrium_duty(self) -> float:
+        """Duty that holds the preload of ``start`` (known after ``start``)."""
+        ...
+
+
+@runtime_checkable
+class CountsSamples(Protocol):
+    """A rig that counts samples that arrived late or never (a network rig)."""
+
+    @property
+    def n_late(self) -> int: ...
+
+    @property
+    def n_missing(self) -> int: ...
+
+
+@runtime_checkable
+class SelfPaced(Protocol):
+    """A rig that may pace the loop itself (``paced`` true: a runner must not pace it again)."""
+
+    @property
+    def paced(self) -> bool: ...
+
+
+@runtime_checkable
+class SupportsOpenLoop(Protocol):
+    """A rig with a fast path for a whole open-loop duty sequence (same samples as stepping)."""
+
+    def run_open_loop(self, duty: np.ndarray, *, include_current: bool = True) -> Recording:
+        """Apply ``duty`` (n,) on the started rig; ``include_current`` prepends the last sample."""
+        ...
+
+
+@runtime_checkable
+class SupportsCompiledLoop(Protocol):
+    """An in-process rig whose plant the compiled closed loop (:mod:`workbench.rig.closed_loop`)
+    can run: it hands out a snapshot of its plant and state and takes the state back."""
+
+    def compiled_plant(self, n_periods: int) -> PlantSnapshot:
+        """The started rig's kernel parameters and state, with ``n_periods`` pre-drawn noise values."""
+        ...
+
+    def commit_compiled(self, snapshot: PlantSnapshot, x: np.ndarray, n_steps: int, last: Sample) -> None:
+        """Take over the state after ``n_steps`` periods run by the kernel on ``snapshot``."""
+        ...
+
+
 @runtime_checkable
 class Controller(Protocol):
     """A discrete controller run at the rig's sample period.
@@ -140,6 +202,29 @@ class Controller(Protocol):
     def reset(self, r_n: float, y_n: float, u0: float) -> None: ...
 
     def step(self, r_n: float, y_n: float) -> float: ...
+
+
+@runtime_checkable
+class ReportsUnsaturated(Protocol):
+    """A controller that exposes its last unsaturated output (recorded as ``duty_unsat``)."""
+
+    @property
+    def duty_unsat(self) -> float: ...
+
+
+@runtime_checkable
+class ExportsStateSpace(Protocol):
+    """A controller that can hand its discrete realisation to the compiled loop.
+
+    ``to_state_space()`` returns plain arrays keyed by the fields of
+    :class:`workbench.rig.closed_loop.ControllerStateSpace` (the controller's package does not
+    import the rig), which validates them.
+    """
+
+    @property
+    def ts_s(self) -> float: ...
+
+    def to_state_space(self) -> Mapping[str, Any]: ...
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,20 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from workbench.rig.base import Controller, Recording, Rig, RigError, RigParamError, SafetyAbort, Sample
+from workbench.rig.base import (
+    Controller,
+    CountsSamples,
+    ExportsStateSpace,
+    Recording,
+    ReportsUnsaturated,
+    Rig,
+    RigError,
+    RigParamError,
+    SafetyAbort,
+    Sample,
+    SupportsCompiledLoop,
+    SupportsOpenLoop,
+)
 from workbench.rig.safety import SafetyLimits, SafetySupervisor
 
 logger = logging.getLogger(__name__)
@@ -73,7 +86,17 @@ def _rig_error_event(exc: RigError, samples: list[Sample], ts_s: float) -> dict:
 
 
 def _counts(rig: Rig) -> dict[str, int]:
-    return {"n_late": int(getattr(rig, "n_late", 0)), "n_missing": int(getattr(rig, "n_missing", 0))}
+    if isinstance(rig, CountsSamples):
+        return {"n_late": int(rig.n_late), "n_missing": int(rig.n_missing)}
+    return {"n_late": 0, "n_missing": 0}
+
+
+def _unsat_reader(controller: Controller) -> Callable[[float], float]:
+    """The controller's last unsaturated output if it reports one, else the returned duty."""
+    if isinstance(controller, ReportsUnsaturated):
+        reporting = controller
+        return lambda u: float(reporting.duty_unsat)
+    return lambda u: u
 
 
 def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
@@ -84,7 +107,7 @@ def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
     Parameters
     ----------
     rig : Rig
-        Any rig. If it has a fast path ``run_open_loop(duty, *, include_current=True)`` (like
+        Any rig. If it has a fast path (:class:`~workbench.rig.base.SupportsOpenLoop`: like
         :class:`~workbench.rig.sim.SimulatedRig`: it runs the whole sequence on the started rig and
         returns a Recording whose row 0 is the current sample) and no supervisor is asked for,
         the runner calls ``start`` then the fast path (it must give the same samples as stepping).
@@ -109,10 +132,9 @@ def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
     if not np.all(np.isfinite(duty)):
         raise RigParamError("duty", "non-finite values", "finite duty commands")
     n = len(duty)
-    fast = getattr(rig, "run_open_loop", None)
-    if supervisor_limits is None and not isinstance(rig, SafetySupervisor) and callable(fast):
+    if supervisor_limits is None and not isinstance(rig, SafetySupervisor) and isinstance(rig, SupportsOpenLoop):
         rig.start(preload_n)
-        rec = fast(duty, include_current=True)
+        rec = rig.run_open_loop(duty, include_current=True)
         if progress is not None:
             progress(n, n)
         return rec
@@ -150,7 +172,7 @@ def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
 def run_closed_loop(rig: Rig, controller: Controller, setpoint_n: np.ndarray, *, preload_n: float,
                     compute_delay_samples: int = 0, realtime: bool = False,
                     supervisor: SafetyLimits | Mapping | SafetySupervisor | None = None,
-                    progress: ProgressCallback | None = None) -> Recording:
+                    progress: ProgressCallback | None = None, compiled: bool | None = None) -> Recording:
     """Run ``controller`` on ``rig`` for ``len(setpoint_n)`` periods, behind the supervisor.
 
     At each sample k the controller gets (r[k], y[k]) and returns u[k], which the rig holds over
@@ -177,6 +199,15 @@ def run_closed_loop(rig: Rig, controller: Controller, setpoint_n: np.ndarray, *,
     supervisor : SafetyLimits, mapping or SafetySupervisor, optional
         The limits (or a supervisor wrapping ``rig``); ``None`` checks only non-finite values.
     progress : callable (k, n), optional
+    compiled : bool, optional
+        Run the whole loop in one numba kernel (:mod:`workbench.rig.closed_loop`: the same
+        Recording, samples equal to ~1e-15 relative, the same noise, stop and events). ``None``
+        (default) does so whenever it can: the (supervised) rig supports it
+        (:class:`~workbench.rig.base.SupportsCompiledLoop`, e.g. ``SimulatedRig``), the controller
+        exports its realisation (:class:`~workbench.rig.base.ExportsStateSpace`), ``realtime`` is
+        off and the supervisor has no watchdog. ``False`` forces the stepped loop; ``True``
+        raises :class:`RigParamError` when the compiled loop cannot be used. With the compiled
+        loop the controller object itself is not stepped (its state stays as it was).
 
     Returns
     -------
@@ -199,12 +230,25 @@ def run_closed_loop(rig: Rig, controller: Controller, setpoint_n: np.ndarray, *,
     sup = _supervise(rig, supervisor)
     ts = sup.ts_s
     pace = realtime and not sup.paced
+    can_compile = (not pace and sup.limits.watchdog_s is None and sup.tripped is None
+                   and isinstance(sup.rig, SupportsCompiledLoop) and isinstance(controller, ExportsStateSpace))
+    if compiled and not can_compile:
+        raise RigParamError("compiled", compiled, "False or None unless the rig supports the compiled loop, the "
+                            "controller has to_state_space(), realtime is off and there is no watchdog")
+    if can_compile and compiled is not False and isinstance(controller, ExportsStateSpace):
+        from workbench.rig.closed_loop import run_compiled
+
+        rec = run_compiled(sup, controller, r, preload_n=preload_n, compute_delay_samples=compute_delay_samples)
+        if progress is not None:
+            progress(len(rec) - 1, n)
+        return rec
     samples: list[Sample] = []
     unsat: list[float] = []
     aborted: str | None = None
     extra_events: list[dict] = []
     every = _progress_every(n)
     unsat_apply = 0.0
+    unsat_of = _unsat_reader(controller)
     try:
         s = sup.start(preload_n)
         samples.append(s)
@@ -218,7 +262,7 @@ def run_closed_loop(rig: Rig, controller: Controller, setpoint_n: np.ndarray, *,
         t0 = time.monotonic()
         for k in range(n):
             u = float(controller.step(float(r[k]), s.force_n))
-            u_unsat = float(getattr(controller, "duty_unsat", u))
+            u_unsat = unsat_of(u)
             pending.append((u, u_unsat))
             u_apply, unsat_apply = pending.popleft()
             if pace:

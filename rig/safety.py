@@ -36,8 +36,18 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
-from workbench.rig.base import Rig, RigError, RigParamError, SafetyAbort, Sample
+from workbench.rig.base import (
+    CountsSamples,
+    HasEquilibrium,
+    Rig,
+    RigError,
+    RigParamError,
+    SafetyAbort,
+    Sample,
+    SelfPaced,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -79,7 +89,8 @@ class SafetyLimits:
         for key in values:
             if key not in known:
                 raise RigParamError(key, values[key], f"one of the safety limits {sorted(known)}")
-        return cls(**dict(values))
+        kwargs: dict[str, Any] = dict(values)
+        return cls(**kwargs)
 
 
 def as_limits(limits: SafetyLimits | Mapping[str, float | None]) -> SafetyLimits:
@@ -157,19 +168,21 @@ class SafetySupervisor:
     @property
     def equilibrium_duty(self) -> float:
         """The wrapped rig's equilibrium duty (AttributeError if it has none)."""
-        return self.rig.equilibrium_duty  # type: ignore[attr-defined]
+        if not isinstance(self.rig, HasEquilibrium):
+            raise AttributeError(f"{type(self.rig).__name__} has no equilibrium_duty")
+        return self.rig.equilibrium_duty
 
     @property
     def n_late(self) -> int:
-        return int(getattr(self.rig, "n_late", 0))
+        return int(self.rig.n_late) if isinstance(self.rig, CountsSamples) else 0
 
     @property
     def n_missing(self) -> int:
-        return int(getattr(self.rig, "n_missing", 0))
+        return int(self.rig.n_missing) if isinstance(self.rig, CountsSamples) else 0
 
     @property
     def paced(self) -> bool:
-        return bool(getattr(self.rig, "paced", False))
+        return bool(self.rig.paced) if isinstance(self.rig, SelfPaced) else False
 
     def start(self, preload_n: float) -> Sample:
         with self._lock:
@@ -191,6 +204,15 @@ class SafetySupervisor:
             sample = self.rig.step(duty)
             self._accept(sample)
             return sample
+
+    def accept(self, sample: Sample) -> None:
+        """Check a sample the wrapped rig produced outside :meth:`step` (the compiled closed loop
+        ran on it) exactly as :meth:`step` checks its samples: on a breach, trip (event, safe stop
+        at duty 0 on the wrapped rig, :class:`SafetyAbort`)."""
+        with self._lock:
+            if self.tripped is not None:
+                raise self.tripped
+            self._accept(sample)
 
     def disarm(self) -> None:
         """Stop the watchdog thread (no more commands are expected); ``start`` re-arms it."""
@@ -223,6 +245,8 @@ class SafetySupervisor:
 
     def _watch(self) -> None:
         """Watchdog thread: poll at a quarter of ``watchdog_s``; trip (duty 0) once it expires."""
+        if self.limits.watchdog_s is None:
+            return
         period = self.limits.watchdog_s / 4
         while self._armed.is_set() and self.tripped is None:
             time.sleep(period)

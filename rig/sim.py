@@ -19,6 +19,7 @@ from scipy import optimize
 
 from workbench.rig import model
 from workbench.rig.base import Recording, RigError, RigParamError, Sample
+from workbench.rig.closed_loop import PlantSnapshot
 from workbench.rig.params import RigParams
 
 __all__ = ["OperatingPoint", "operating_point", "SimulatedRig", "simulate_batch", "measure_force"]
@@ -245,7 +246,7 @@ class SimulatedRig:
             raise RigError("call start(preload_n) before step()", reason="not_started")
         return self._x
 
-    def _clip(self, duty: np.ndarray) -> np.ndarray:
+    def _clip(self, duty: float | np.ndarray) -> np.ndarray:
         d = np.asarray(duty, dtype=float)
         if not np.all(np.isfinite(d)):
             raise RigError("duty command is not finite", reason="bad_command")
@@ -296,7 +297,7 @@ class SimulatedRig:
                 "pressure_b_pa": out[:, 3], "current_a": out[:, 0], "speed_rad_s": out[:, 1],
                 "position_m": out[:, 4], "supply_power_w": out[:, 6] / p.ts_s}
         if n:
-            self._x[:] = out[-1]
+            x[:] = out[-1]
             self._k += n
             last = {name: cols[name][-1] for name in cols}
             new_last = Sample(k=int(last["k"]), **{nm: float(v) for nm, v in last.items() if nm != "k"})
@@ -306,6 +307,35 @@ class SimulatedRig:
         if n:
             self._last = new_last
         return Recording(columns=cols)
+
+    # --- compiled closed loop (workbench.rig.base.SupportsCompiledLoop) ----------------------
+    def compiled_plant(self, n_periods: int) -> PlantSnapshot:
+        """The kernel parameters and state of the started rig, with the next ``n_periods``
+        load-cell normals of its generator pre-drawn (the generator itself is not advanced)."""
+        x = self._check_running()
+        p = self._params
+        if self._noise:
+            state = self._rng.bit_generator.state
+            z = self._rng.standard_normal(int(n_periods))
+            self._rng.bit_generator.state = state
+        else:
+            z = np.zeros(int(n_periods))
+        return PlantSnapshot(params=self._P, n_substeps=int(p.n_substeps), dt_s=p.dt_s, ts_s=p.ts_s,
+                             duty_min=p.duty_min, duty_max=p.duty_max, noise_n=p.load_cell_noise_n,
+                             quantum_n=p.load_cell_quantum_n, noisy=self._noise, x=x.copy(), k=self._k, z=z)
+
+    def commit_compiled(self, snapshot: PlantSnapshot, x: np.ndarray, n_steps: int, last: Sample) -> None:
+        """Take over the state after ``n_steps`` periods run by the compiled loop on ``snapshot``:
+        as if :meth:`step` had been called ``n_steps`` times (``x`` may be a diverged state)."""
+        state = self._check_running()
+        if snapshot.k != self._k:
+            raise RigError(f"the snapshot was taken at sample {snapshot.k}, the rig is at {self._k}",
+                           reason="stale_snapshot")
+        state[:] = x
+        self._k = snapshot.k + int(n_steps)
+        if self._noise and n_steps:
+            self._rng.standard_normal(int(n_steps))  # consume what the kernel used, in order
+        self._last = last
 
     def close(self) -> None:
         """Release the rig; further :meth:`step` calls raise :class:`RigError`."""
@@ -370,7 +400,7 @@ def simulate_batch(params: Sequence[RigParams] | Mapping[str, Sequence[float]], 
         force = model.integrate_batch(X0, U[0], PM, variants[0].n_substeps, dt)
     else:  # per-variant duty limits differ: group variants by their clipped sequence
         force = np.empty((m, len(u) + 1))
-        keys = {}
+        keys: dict[bytes, list[int]] = {}
         for r in range(m):
             keys.setdefault(U[r].tobytes(), []).append(r)
         for rows in keys.values():
