@@ -10,14 +10,25 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
   against the dt = 0.05 ms RK4 run (itself within ~1e-5 N of a 1 us reference, see rig_accuracy);
 * ``numba_batch``: 1000 parameter variants (k, C_i, J varied) through ``simulate_batch``
   (``prange``), 10 s per variant; the equilibrium set-up (scipy) is timed separately;
-* ``cold_compile``: first call of every kernel in a subprocess with an empty numba cache.
+* ``cold_compile``: first call of every kernel in a subprocess with an empty numba cache;
+* ``closed_loop``: the compiled closed loop (:mod:`workbench.rig.closed_loop`) on the validate
+  stage's 20 s ladders at Ts = 10 ms (the paper's QFT G/F and pid75, noise on): the real-time
+  factor of one scenario on one core (wall time, min of 3), against the stepped loop
+  (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
+  kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
+  t(1) / (2 t(2)) of the kernel alone and of the whole call (with the per-case equilibrium set-up);
+* ``validate_stage`` (opt-in): the validate stage function once on a design with the paper's G and F
+  (default scenarios and baselines), compiled (the default) and with the stepped loop forced.
 
-CPU time is ``time.process_time`` (all threads of the process). Writes
-``benchmarks/results/rig_throughput.json``. Run: ``python benchmarks/rig_throughput.py``.
+CPU time is ``time.process_time`` (all threads of the process). Every section records
+``os.getloadavg()`` before and after it. Writes ``benchmarks/results/rig_throughput.json``
+(sections not run keep their previous results). Run: ``python benchmarks/rig_throughput.py``
+(all but ``validate_stage``) or ``--sections closed_loop validate_stage``.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -123,8 +134,157 @@ def solve_ivp_run(p: RigParams, u: np.ndarray, method: str) -> tuple[np.ndarray,
     return force, nfev
 
 
+def _scenario_runs():
+    """(params, controller factory, set-point, preload, seed) of the validate stage's first ladders."""
+    import workbench.pipelines.cli  # noqa: F401  (loads the pipelines package in its import order)
+    from workbench.design.pid import PidController
+    from workbench.pipelines.scenarios import load_scenarios
+    from workbench.pipelines.stage_validate import PID_DERIVATIVE_FILTER_S, paper_controller
+
+    base = RigParams()
+    lim = (base.duty_min, base.duty_max)
+    makers = {"paper_qft": lambda: paper_controller(base.ts_s, duty_limits=lim),
+              "pid75": lambda: PidController.from_paper("pid75", base.ts_s, duty_limits=lim,
+                                                        derivative_filter_s=PID_DERIVATIVE_FILTER_S,
+                                                        anti_windup="clamp")}
+    scenarios = [sc for sc in load_scenarios("paper") if sc.kind == "ladder"]
+    out = []
+    for sc in scenarios:
+        p = dataclasses.replace(base, stiffness_n_per_m=sc.stiffness_n_per_m)
+        r, _ = sc.setpoint(base.ts_s)
+        out.append((sc, p, r))
+    return out, makers
+
+
+def closed_loop_section() -> dict:
+    from workbench.rig import closed_loop
+    from workbench.rig.loop import run_closed_loop
+
+    load0 = os.getloadavg()
+    runs, makers = _scenario_runs()
+    sc, p, r = runs[0]
+    sim_s = len(r) * p.ts_s
+    out: dict = {"scenario": sc.name, "simulated_s": sim_s, "ts_s": p.ts_s, "n_periods": len(r),
+                 "dt_s": p.dt_s, "noise": sc.noise}
+    run_closed_loop(SimulatedRig(p, seed=sc.seed), makers["pid75"](), r[:20], preload_n=sc.preload_n)  # compile
+    single = {}
+    for name, make in makers.items():
+        def compiled(make=make):
+            run_closed_loop(SimulatedRig(p, seed=sc.seed), make(), r, preload_n=sc.preload_n)
+
+        def stepped(make=make):
+            run_closed_loop(SimulatedRig(p, seed=sc.seed), make(), r, preload_n=sc.preload_n, compiled=False)
+
+        t = timed(compiled)
+        ts_ = timed(stepped, repeats=1)
+        single[name] = {"compiled": t, "stepped": ts_, "real_time_factor_compiled": sim_s / t["wall_s_min"],
+                        "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
+                        "speedup": ts_["wall_s_min"] / t["wall_s_min"]}
+        print("closed loop", name, single[name], file=sys.stderr)
+    x0 = np.zeros(kernel.N_KSTATE)
+    x0[:6] = operating_point(p, sc.preload_n).state
+    u = np.full(len(r), 0.45)
+    P = kernel.pack_params(p)
+    kernel.integrate_open_loop(x0, u[:5], P, p.n_substeps, p.dt_s)
+    plant = timed(lambda: kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s))
+    plant["real_time_factor"] = sim_s / plant["wall_s_min"]
+    out["one_scenario_one_core"] = single
+    out["plant_only_integrate_open_loop"] = plant
+    out["goal_real_time_factor"] = 500.0
+    # batch: every ladder x both controllers, twice over (12 cases)
+    cases = [closed_loop.LoopCase(q, make(), rr, s.preload_n, seed=s.seed + i)
+             for i in range(2) for s, q, rr in runs for make in makers.values()]
+    closed_loop.run_closed_loop_batch(cases[:2])  # compile the parallel kernel
+    inner = closed_loop._run_batch
+    kernel_s: list[float] = []
+
+    def timed_kernel(*args):
+        w0 = time.perf_counter()
+        inner(*args)
+        kernel_s.append(time.perf_counter() - w0)
+
+    batch = {"n_cases": len(cases), "simulated_s_total": sum(len(c.setpoint_n) for c in cases) * p.ts_s}
+    closed_loop._run_batch = timed_kernel
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            kernel_s.clear()
+            w0 = time.perf_counter()
+            closed_loop.run_closed_loop_batch(cases)
+            batch[f"threads_{threads}"] = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0]}
+    finally:
+        closed_loop._run_batch = inner
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    t1, t2 = batch["threads_1"], batch["threads_2"]
+    batch["parallel_efficiency_kernel"] = t1["wall_s_kernel"] / (2 * t2["wall_s_kernel"])
+    batch["parallel_efficiency_total"] = t1["wall_s_total"] / (2 * t2["wall_s_total"])
+    batch["goal_parallel_efficiency"] = 0.9
+    print("closed loop batch", batch, file=sys.stderr)
+    out["batch"] = batch
+    out["loadavg_before"] = load0
+    out["loadavg_after"] = os.getloadavg()
+    return out
+
+
+def validate_stage_section() -> dict:
+    """The validate stage once on a design with the paper's G and F, compiled and stepped."""
+    import workbench.pipelines.cli  # noqa: F401
+    from workbench.datasets import Store
+    from workbench.design import controller_dict
+    from workbench.design.paper import paper_f, paper_g, paper_spec
+    from workbench.pipelines.campaign import ValidateOptions
+    from workbench.pipelines.stage_validate import validate
+    from workbench.rig import loop
+
+    out: dict = {"design": "paper G (Eq. 8) and F (Eq. 9) as a design version", "options": "ValidateOptions()"}
+    real = loop.run_closed_loop
+    for mode in ("compiled", "stepped"):
+        load0 = os.getloadavg()
+
+        def forced(*a, **kw):
+            return real(*a, **{**kw, "compiled": False})
+
+        with tempfile.TemporaryDirectory() as tmp:
+            store = Store(Path(tmp) / "store")
+            with store.draft("design", {"bench": "paper"}, [], "bench") as d:
+                d.write_json("controller", controller_dict(paper_g(), paper_f(), 0.01))
+                d.write_json("spec", paper_spec().to_dict())
+            if mode == "stepped":
+                loop.run_closed_loop = forced
+            try:
+                c0, w0 = time.process_time(), time.perf_counter()
+                res = validate(store, d.id, ValidateOptions(), force=True)
+                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            finally:
+                loop.run_closed_loop = real
+        out[mode] = {"wall_s": wall, "cpu_s": cpu, "status": res.status, "loadavg_before": load0,
+                     "loadavg_after": os.getloadavg()}
+        print("validate stage", mode, out[mode], file=sys.stderr)
+    return out
+
+
+SECTIONS = ("throughput", "closed_loop", "validate_stage")
+
+
 def main() -> None:
-    res: dict = {"what": "simulated seconds per CPU second of the hybrid actuator model", "machine": machine()}
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sections", nargs="+", choices=SECTIONS, default=["throughput", "closed_loop"])
+    args = ap.parse_args()
+    res: dict = json.loads(OUT.read_text()) if OUT.exists() else {}
+    res.update({"what": "simulated seconds per CPU second of the hybrid actuator model", "machine": machine()})
+    if "throughput" in args.sections:
+        res.update(throughput_section())
+    if "closed_loop" in args.sections:
+        res["closed_loop"] = closed_loop_section()
+    if "validate_stage" in args.sections:
+        res["validate_stage"] = validate_stage_section()
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(res, indent=2))
+    print(OUT)
+
+
+def throughput_section() -> dict:
+    res: dict = {"loadavg_before": os.getloadavg()}
     p = RigParams()
     u60 = prbs()[:6000]
     open_loop(p, u60[:10])  # make sure the kernels are compiled/loaded
@@ -181,9 +341,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         res["cold_compile"] = subprocess_json(_COLD, {"NUMBA_CACHE_DIR": tmp})
     print("cold", res["cold_compile"], file=sys.stderr)
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(res, indent=2))
-    print(OUT)
+    res["loadavg_after"] = os.getloadavg()
+    return res
 
 
 if __name__ == "__main__":

@@ -127,3 +127,46 @@ def test_duty_unsat_is_the_unclipped_output():
     for yk in y[:300]:
         uk = c.step(0.0, yk)
         assert uk == min(max(c.duty_unsat, lim[0]), lim[1])
+
+
+def replay_state_space(d: dict, r: np.ndarray, y: np.ndarray, u0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The equations of ``workbench.rig.closed_loop`` in plain numpy: (u, v) for inputs r, y."""
+    lo, hi = d["duty_min"], d["duty_max"]
+    u0c = min(max(u0, lo), hi)
+    xf = d["f_x0"] * r[0]
+    x = d["x0"][:, 0] * r[0] + d["x0"][:, 1] * y[0] + d["x0"][:, 2] * u0c
+    us, vs = [], []
+    for rk, yk in zip(r, y, strict=True):
+        rf = d["f_d"] * rk + (d["f_c"][0] - d["f_c"][1]) @ xf
+        xf = d["f_a"] @ xf + d["f_b"] * rk + d["f_e"] * rf
+        w = np.array([rf, yk, rf - yk])
+        v = d["d"] @ w + (d["c"][0] - d["c"][1] + d["c"][2]) @ x
+        u = min(max(v, lo), hi)
+        xn = d["a"] @ x + d["b"] @ w + d["b_v"] * v + d["b_u"] * u + d["b_aw"] * (u - v)
+        if u != v and (v > hi and w[2] > 0 or v < lo and w[2] < 0):
+            xn = np.where(d["hold"], x, xn)
+        x = np.clip(xn, d["x_min"], d["x_max"])
+        us.append(u)
+        vs.append(v)
+    return np.array(us), np.array(vs)
+
+
+@pytest.mark.parametrize("anti_windup", [True, False])
+@pytest.mark.parametrize("prefilter", [True, False])
+def test_state_space_export_reproduces_step(anti_windup, prefilter):
+    ts = 0.01
+    c = QftController(discretise(paper_g(), ts), discretise(paper_f(), ts) if prefilter else None,
+                      duty_limits=(-0.8, 0.9), anti_windup=anti_windup)
+    d = c.to_state_space()
+    rng = np.random.default_rng(3)
+    n = 400
+    r = 5000.0 + np.repeat(rng.uniform(-3000, 3000, n // 50), 50)   # steps that saturate the duty
+    y = 5000.0 + 40.0 * rng.standard_normal(n)
+    c.reset(r[0], y[0], 0.45)
+    u_ref = np.array([c.step(rk, yk) for rk, yk in zip(r, y, strict=True)])
+    u, _ = replay_state_space(d, r, y, 0.45)
+    assert np.any(u_ref == 0.9) and np.any(u_ref == -0.8)
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)
+    nf = (len(c._fb) - 1) + (len(c._fa) - 1)
+    assert d["f_a"].shape == (nf, nf) and d["a"].shape == (3 * (len(c._a) - 1),) * 2
+    assert all(isinstance(v, float) or isinstance(v, np.ndarray) for v in d.values())
