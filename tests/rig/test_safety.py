@@ -250,3 +250,33 @@ def test_safe_stop_failure_still_raises_the_abort():
     with pytest.raises(SafetyAbort):
         sup.step(0.5)
     assert [e["kind"] for e in sup.events] == ["force_limit", "safe_stop_failed"]
+
+
+@pytest.mark.parametrize(("reason", "override"), BREACHES)
+def test_accept_checks_an_outside_sample_like_step(reason, override):
+    """``accept`` (used by the compiled loop) trips on the same samples, with the same stop."""
+    rig, sup = _supervised({})
+    sup.start(5000.0)
+    sup.accept(Sample(k=1, **dict(NOMINAL, t_s=TS)))  # within limits: accepted, nothing commanded
+    assert rig.commands == [] and sup.events == [] and sup.tripped is None
+    bad = Sample(k=2, **dict(NOMINAL, t_s=2 * TS, **override))
+    with pytest.raises(SafetyAbort) as exc:
+        sup.accept(bad)
+    assert exc.value.reason == reason and exc.value.k == 2
+    assert rig.commands == [0.0] and sup.breach_sample is bad and sup.stop_sample is not None
+    assert [e["kind"] for e in sup.events] == [reason, "safe_stop"]
+    with pytest.raises(SafetyAbort):
+        sup.accept(Sample(k=3, **dict(NOMINAL, t_s=3 * TS)))  # latched
+
+
+def test_capabilities_pass_through_the_supervisor():
+    rig = LinearRig(11310.0, 0.13, 6.8, ts_s=TS)
+    sup = SafetySupervisor.from_limits(rig, {})
+    with pytest.raises(AttributeError):
+        _ = sup.equilibrium_duty  # LinearRig knows it only after start
+    sup.start(5000.0)
+    assert sup.equilibrium_duty == rig.equilibrium_duty
+    assert (sup.n_late, sup.n_missing, sup.paced) == (0, 0, False)
+    scripted = SafetySupervisor.from_limits(ScriptedRig(), {})
+    with pytest.raises(AttributeError, match="no equilibrium_duty"):
+        _ = scripted.equilibrium_duty

@@ -163,3 +163,35 @@ def test_batch_rejects_bad_variants() -> None:
         simulate_batch([P, dataclasses.replace(P, dt_s=1e-4)], U[:5])
     with pytest.raises(ValueError, match="length"):
         simulate_batch({"stiffness_n_per_m": [3e4, 5e4], "moving_mass_kg": [10.0]}, U[:5])
+
+
+def test_compiled_plant_snapshot_and_commit_are_stepping() -> None:
+    """The snapshot pre-draws the generator's next normals without advancing it; committing n steps
+    leaves the rig where n ``step`` calls would (state, k, last sample, generator)."""
+    from workbench.rig import model
+    from workbench.rig.base import SupportsCompiledLoop
+
+    rig = SimulatedRig(P, seed=11)
+    assert isinstance(rig, SupportsCompiledLoop)
+    with pytest.raises(RigError):
+        rig.compiled_plant(5)
+    ref = SimulatedRig(P, seed=11)
+    rig.start(5000.0)
+    ref.start(5000.0)
+    snap = rig.compiled_plant(8)
+    assert snap.k == 0 and snap.noisy and snap.z.shape == (8,)
+    np.testing.assert_array_equal(snap.x, np.r_[rig.state, 0.0])
+    samples = [ref.step(0.5) for _ in range(3)]
+    # the same kernel calls and noise as step() would make
+    x = snap.x.copy()
+    for j in range(3):
+        model.integrate_period(x, 0.5, snap.params, snap.n_substeps, snap.dt_s)
+        y = P.load_cell_quantum_n * np.round((model.env_force(x[4], x[5], snap.params)
+                                             + P.load_cell_noise_n * snap.z[j]) / P.load_cell_quantum_n)
+        assert y == samples[j].force_n
+    rig.commit_compiled(snap, x, 3, samples[-1])
+    assert rig.k == ref.k == 3
+    np.testing.assert_array_equal(rig.state, ref.state)
+    assert rig.step(0.4) == ref.step(0.4)  # same generator position
+    with pytest.raises(RigError, match="snapshot"):
+        rig.commit_compiled(snap, x, 1, samples[-1])  # stale: the rig moved on
