@@ -179,7 +179,12 @@ def closed_loop_section() -> dict:
         ts_ = timed(stepped, repeats=1)
         single[name] = {"compiled": t, "stepped": ts_, "real_time_factor_compiled": sim_s / t["wall_s_min"],
                         "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
-                        "speedup": ts_["wall_s_min"] / t["wall_s_min"]}
+                        # on a loaded machine the process gets a fraction of a core: CPU time is the
+                        # one-core figure (the run is single-threaded)
+                        "real_time_factor_compiled_cpu": sim_s / t["cpu_s_min"],
+                        "real_time_factor_stepped_cpu": sim_s / ts_["cpu_s_min"],
+                        "speedup": ts_["wall_s_min"] / t["wall_s_min"],
+                        "speedup_cpu": ts_["cpu_s_min"] / t["cpu_s_min"]}
         print("closed loop", name, single[name], file=sys.stderr)
     x0 = np.zeros(kernel.N_KSTATE)
     x0[:6] = operating_point(p, sc.preload_n).state
@@ -188,6 +193,7 @@ def closed_loop_section() -> dict:
     kernel.integrate_open_loop(x0, u[:5], P, p.n_substeps, p.dt_s)
     plant = timed(lambda: kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s))
     plant["real_time_factor"] = sim_s / plant["wall_s_min"]
+    plant["real_time_factor_cpu"] = sim_s / plant["cpu_s_min"]
     out["one_scenario_one_core"] = single
     out["plant_only_integrate_open_loop"] = plant
     out["goal_real_time_factor"] = 500.0
@@ -209,15 +215,19 @@ def closed_loop_section() -> dict:
         for threads in (1, 2):
             numba.set_num_threads(threads)
             kernel_s.clear()
-            w0 = time.perf_counter()
+            c0, w0 = time.process_time(), time.perf_counter()
             closed_loop.run_closed_loop_batch(cases)
-            batch[f"threads_{threads}"] = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0]}
+            batch[f"threads_{threads}"] = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0],
+                                           "cpu_s_total": time.process_time() - c0}
     finally:
         closed_loop._run_batch = inner
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     t1, t2 = batch["threads_1"], batch["threads_2"]
     batch["parallel_efficiency_kernel"] = t1["wall_s_kernel"] / (2 * t2["wall_s_kernel"])
     batch["parallel_efficiency_total"] = t1["wall_s_total"] / (2 * t2["wall_s_total"])
+    # CPU time of both threads against one: the parallel overhead (1.0 = none); the wall-time
+    # efficiency above is the scaling, meaningful only on an otherwise idle machine
+    batch["cpu_ratio_1_over_2_threads"] = t1["cpu_s_total"] / t2["cpu_s_total"]
     batch["goal_parallel_efficiency"] = 0.9
     print("closed loop batch", batch, file=sys.stderr)
     out["batch"] = batch

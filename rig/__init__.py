@@ -5,7 +5,9 @@ Public names: :class:`RigParams` (all parameters), :class:`SimulatedRig` (implem
 the small-signal models (:func:`p2_from_params`, :func:`linearize`), the other rigs
 (:class:`LinearRig`, :class:`ReplayRig`, :class:`ValveRig`; the network rig is
 :mod:`workbench.rig.net`), the :class:`SafetySupervisor` and the runners
-(:func:`run_open_loop`, :func:`run_closed_loop`), plus everything of :mod:`workbench.rig.base`.
+(:func:`run_open_loop`, :func:`run_closed_loop`; the compiled loop and its batch
+:func:`run_closed_loop_batch`), plus everything of :mod:`workbench.rig.base` (the protocols, the
+optional rig capabilities, the errors).
 
 Submodules load on first use (PEP 562), so ``from workbench.rig import RigParams`` does not pay
 for compiling or loading the numba kernels; a cached ``workbench run`` stays fast.
@@ -16,15 +18,24 @@ from importlib import import_module
 from workbench.rig.base import (
     CHANNEL_UNITS,
     Controller,
+    CountsSamples,
+    ExportsStateSpace,
+    HasEquilibrium,
     Recording,
+    ReportsUnsaturated,
     Rig,
     RigError,
     RigParamError,
     SafetyAbort,
     Sample,
+    SelfPaced,
+    SupportsCompiledLoop,
+    SupportsOpenLoop,
 )
 
 _LAZY = {
+    "workbench.rig.closed_loop": ("ControllerStateSpace", "LoopCase", "PlantSnapshot", "run_closed_loop_batch",
+                                  "run_compiled"),
     "workbench.rig.linear": ("LinearRig",),
     "workbench.rig.linearize": ("LinearModel", "linearize", "p2_from_params", "p2_tf", "sliding_params"),
     "workbench.rig.loop": ("run_closed_loop", "run_open_loop"),
@@ -38,8 +49,9 @@ _LAZY = {
 }
 _WHERE = {name: module for module, names in _LAZY.items() for name in names}
 
-__all__ = ["CHANNEL_UNITS", "Controller", "Recording", "Rig", "RigError", "RigParamError", "SafetyAbort", "Sample",
-           *_WHERE]
+__all__ = ["CHANNEL_UNITS", "Controller", "CountsSamples", "ExportsStateSpace", "HasEquilibrium", "Recording",
+           "ReportsUnsaturated", "Rig", "RigError", "RigParamError", "SafetyAbort", "Sample", "SelfPaced",
+           "SupportsCompiledLoop", "SupportsOpenLoop", *_WHERE]
 
 
 def __getattr__(name: str):

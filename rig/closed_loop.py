@@ -9,11 +9,14 @@ samples, same noise (drawn from the rig's generator in the same order), same saf
 and rig state after.
 
 Every ``.`` product below is a chain of fused multiply-adds from 0 in index order, which is how
-numpy's ``dot`` sums short vectors (OpenBLAS), and each output is split into the groups its
-difference equation sums separately. So a direct-form realisation (the QFT controller's) gives
-the stepped path's numbers bit for bit; the PID, whose Python arithmetic is not a dot product,
-agrees to ~1e-14 relative. This matters: the prefilter's poles sit near z = 1, where its direct
-form amplifies a one-ulp change in the summation order ~1e4-fold.
+numpy's ``dot`` sums short vectors here (OpenBLAS' Haswell kernels; checked in the tests), and
+each output is split into the groups its difference equation sums separately. So a direct-form
+realisation (the QFT controller's) gives the stepped path's numbers bit for bit; the PID, whose
+Python arithmetic is not a dot product, agrees to ~1e-14 of each channel's scale. This matters:
+the prefilter's poles sit near z = 1 (sum(a) ~ 2e-5 at Ts = 10 ms), where its direct form turns a
+one-ulp change of the summation order into ~1e-8 N of prefilter output and, summed in plain
+order, ~6e-9 of the pressure's scale over a 20 s ladder. With a BLAS that sums otherwise the
+agreement is that of rounding.
 
 Each period ``k`` the kernel does what the stepped runner does, in the same order::
 

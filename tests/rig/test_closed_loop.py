@@ -218,3 +218,14 @@ def test_state_space_mapping_is_declared_and_rejected_by_name():
         ControllerStateSpace.from_mapping({**d, "c": np.full_like(d["c"], np.nan)})
     with pytest.raises(RigParamError, match="ts_s"):
         ControllerStateSpace.from_mapping({**CONTROLLERS["pid75"]().to_state_space(), "ts_s": -1.0})
+
+
+def test_kernel_products_sum_like_numpys_dot():
+    """The QFT's bit-identity rests on this: numpy's dot of short vectors is the FMA chain from 0."""
+    from workbench.rig.closed_loop import _dot
+
+    rng = np.random.default_rng(0)
+    for n in range(1, 10):
+        for _ in range(200):
+            row, x = rng.standard_normal(n), rng.standard_normal(n) * 1e3
+            assert _dot(row, x, 0.0) == float(np.dot(row, x))
