@@ -103,7 +103,13 @@ class Sample:
 
 @runtime_checkable
 class Rig(Protocol):
-    """What every rig offers. ``start`` then ``step`` repeatedly, then ``close``."""
+    """What every rig offers. ``start`` then ``step`` repeatedly, then ``close``.
+
+    Optional capabilities, each a protocol of its own (tested with ``isinstance``):
+    :class:`HasEquilibrium` (``equilibrium_duty``, for a bumpless start), :class:`CountsSamples`
+    (``n_late``, ``n_missing``), :class:`SelfPaced` (``paced``), :class:`SupportsOpenLoop` (a
+    whole duty sequence in one call) and :class:`SupportsCompiledLoop` (the compiled closed loop).
+    """
 
     @property
     def ts_s(self) -> float:
