@@ -606,15 +606,21 @@ def run_closed_loop_batch(cases: Sequence[LoopCase]) -> list[Recording]:
         OUT = np.empty((len(ready), nmax, _N_COLS))
         ROWS = np.zeros(len(ready), dtype=np.int64)
         STATUS = np.zeros(len(ready), dtype=np.int64)
-        _run_batch(X, PM, vec(1, np.int64), vec(2), vec(3), _stack(col[4], (nmax,)), vec(5, np.int64), vec(6),
-                   vec(7, np.int64), vec(8), vec(9), _stack(col[10], (nmax,)), vec(11), vec(12), vec(13, np.bool_),
-                   vec(14), _stack(col[15], (nf, nf)), _stack(col[16], (nf,)), _stack(col[17], (2, nf)), vec(18),
-                   _stack(col[19], (nf,)), _stack(col[20], (nf,)), _stack(col[21], (nk, nk)),
-                   _stack(col[22], (nk, 3)), _stack(col[23], (3, nk)), _stack(col[24], (3,)),
-                   _stack(col[25], (nk,)), _stack(col[26], (nk,)), _stack(col[27], (nk,)),
-                   _stack(col[28], (nk,), False, np.bool_), _stack(col[29], (nk,), -np.inf),
-                   _stack(col[30], (nk,), np.inf), _stack(col[31], (nk,)), vec(32), vec(33), np.array(col[34]),
-                   OUT, ROWS, STATUS)
+        # one case per chunk: the threads take the next case when done (cases differ in length and
+        # a safety stop ends one early), instead of a fixed half of the list each
+        old_chunk = nb.set_parallel_chunksize(1)
+        try:
+            _run_batch(X, PM, vec(1, np.int64), vec(2), vec(3), _stack(col[4], (nmax,)), vec(5, np.int64), vec(6),
+                       vec(7, np.int64), vec(8), vec(9), _stack(col[10], (nmax,)), vec(11), vec(12), vec(13, np.bool_),
+                       vec(14), _stack(col[15], (nf, nf)), _stack(col[16], (nf,)), _stack(col[17], (2, nf)), vec(18),
+                       _stack(col[19], (nf,)), _stack(col[20], (nf,)), _stack(col[21], (nk, nk)),
+                       _stack(col[22], (nk, 3)), _stack(col[23], (3, nk)), _stack(col[24], (3,)),
+                       _stack(col[25], (nk,)), _stack(col[26], (nk,)), _stack(col[27], (nk,)),
+                       _stack(col[28], (nk,), False, np.bool_), _stack(col[29], (nk,), -np.inf),
+                       _stack(col[30], (nk,), np.inf), _stack(col[31], (nk,)), vec(32), vec(33), np.array(col[34]),
+                       OUT, ROWS, STATUS)
+        finally:
+            nb.set_parallel_chunksize(old_chunk)
         for t, job in enumerate(ready):
             job.out = OUT[t, :len(job.r)]
             job.finish(X[t], int(ROWS[t]), int(STATUS[t]))
