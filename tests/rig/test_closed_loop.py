@@ -229,3 +229,19 @@ def test_kernel_products_sum_like_numpys_dot():
         for _ in range(200):
             row, x = rng.standard_normal(n), rng.standard_normal(n) * 1e3
             assert _dot(row, x, 0.0) == float(np.dot(row, x))
+
+
+def test_a_given_supervisor_records_the_compiled_run():
+    from workbench.rig.safety import SafetySupervisor
+
+    recs, sups = [], []
+    for compiled in (False, True):
+        rig = SimulatedRig(P30, seed=9)
+        sup = SafetySupervisor.from_limits(rig, {"force_max_n": 5800.0})
+        recs.append(run_closed_loop(sup, CONTROLLERS["paper"](), R, preload_n=PRELOAD, compiled=compiled))
+        sups.append(sup)
+    assert recs[0].aborted == recs[1].aborted == "force_limit"
+    assert sups[0].events == sups[1].events and sups[0].stop_sample == sups[1].stop_sample
+    assert sups[0].breach_sample == sups[1].breach_sample and sups[1].tripped is not None
+    for name in recs[0].columns:
+        np.testing.assert_array_equal(recs[1][name], recs[0][name], err_msg=name)
