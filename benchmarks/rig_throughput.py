@@ -156,6 +156,30 @@ def _scenario_runs():
     return out, makers
 
 
+@numba.njit(parallel=True)
+def _control_prange(n: int, m: int) -> np.ndarray:
+    # a trivially parallel loop: whether this machine can run 2 threads at once right now
+    out = np.empty(n)
+    for i in numba.prange(n):
+        s = 0.0
+        for j in range(m):
+            s += np.sin(j * 1e-3 + i)
+        out[i] = s
+    return out
+
+
+def _control_efficiency() -> float:
+    _control_prange(2, 10)
+    wall = {}
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        w0 = time.perf_counter()
+        _control_prange(4, 4_000_000)
+        wall[threads] = time.perf_counter() - w0
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return wall[1] / (2 * wall[2])
+
+
 def closed_loop_section() -> dict:
     from workbench.rig import closed_loop
     from workbench.rig.loop import run_closed_loop
@@ -229,6 +253,9 @@ def closed_loop_section() -> dict:
     # efficiency above is the scaling, meaningful only on an otherwise idle machine
     batch["cpu_ratio_1_over_2_threads"] = t1["cpu_s_total"] / t2["cpu_s_total"]
     batch["goal_parallel_efficiency"] = 0.9
+    # the same measure for a trivially parallel loop: far below 1 means the machine is busy and
+    # the wall-time efficiencies above say nothing about the kernel
+    batch["control_trivial_prange_parallel_efficiency"] = _control_efficiency()
     print("closed loop batch", batch, file=sys.stderr)
     out["batch"] = batch
     out["loadavg_before"] = load0
