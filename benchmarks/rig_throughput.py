@@ -13,7 +13,8 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
 * ``cold_compile``: first call of every kernel in a subprocess with an empty numba cache;
 * ``closed_loop``: the compiled closed loop (:mod:`workbench.rig.closed_loop`) on the validate
   stage's 20 s ladders at Ts = 10 ms (the paper's QFT G/F and pid75, noise on): the real-time
-  factor of one scenario on one core (wall time, min of 3), against the stepped loop
+  factor of one scenario on one core (wall and CPU time, min of 3; rig start and equilibrium
+  included, controller construction not), against the stepped loop
   (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
   kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
   t(1) / (2 t(2)) of the kernel alone and of the whole call (with the per-case equilibrium set-up);
@@ -193,11 +194,14 @@ def closed_loop_section() -> dict:
     run_closed_loop(SimulatedRig(p, seed=sc.seed), makers["pid75"](), r[:20], preload_n=sc.preload_n)  # compile
     single = {}
     for name, make in makers.items():
-        def compiled(make=make):
-            run_closed_loop(SimulatedRig(p, seed=sc.seed), make(), r, preload_n=sc.preload_n)
+        # fresh controllers built before the clock starts (the QFT's discretisation is python-control)
+        fresh = [make() for _ in range(4)]
 
-        def stepped(make=make):
-            run_closed_loop(SimulatedRig(p, seed=sc.seed), make(), r, preload_n=sc.preload_n, compiled=False)
+        def compiled(fresh=fresh):
+            run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh.pop(), r, preload_n=sc.preload_n)
+
+        def stepped(fresh=fresh):
+            run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh.pop(), r, preload_n=sc.preload_n, compiled=False)
 
         t = timed(compiled)
         ts_ = timed(stepped, repeats=1)
