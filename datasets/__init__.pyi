@@ -1,47 +1,37 @@
 """Type stub of :mod:`workbench.datasets`: the public names, each loaded from its submodule on first use."""
 
-from .errors import (
-    AmbiguousIdError as AmbiguousIdError,
-    CatalogLostError as CatalogLostError,
-    FormatError as FormatError,
-    GcRefusedError as GcRefusedError,
-    InvalidNameError as InvalidNameError,
-    NoStoreError as NoStoreError,
-    ParamsError as ParamsError,
-    PublishError as PublishError,
-    ReadOnlyStoreError as ReadOnlyStoreError,
-    SchemaVersionError as SchemaVersionError,
-    StoreError as StoreError,
-    UnknownArtefactError as UnknownArtefactError,
-    UnknownIdError as UnknownIdError,
-    VersionInUseError as VersionInUseError,
-)
-from .keys import (
-    cache_key as cache_key,
-    canonical_json as canonical_json,
-    make_version_id as make_version_id,
-)
-from .mcap_io import (
-    McapData as McapData,
-    McapRecorder as McapRecorder,
-    McapRecording as McapRecording,
-    open_mcap as open_mcap,
-    read_mcap as read_mcap,
-)
-from .parquet_io import (
-    read_table as read_table,
-    write_table as write_table,
-)
-from .store import (
-    Draft as Draft,
-    GcReport as GcReport,
-    RebuildReport as RebuildReport,
-    RemoveReport as RemoveReport,
-    SCHEMA_VERSION as SCHEMA_VERSION,
-    Store as Store,
-    VerifyReport as VerifyReport,
-    Version as Version,
-)
+from .errors import AmbiguousIdError as AmbiguousIdError
+from .errors import CatalogLostError as CatalogLostError
+from .errors import FormatError as FormatError
+from .errors import GcRefusedError as GcRefusedError
+from .errors import InvalidNameError as InvalidNameError
+from .errors import NoStoreError as NoStoreError
+from .errors import ParamsError as ParamsError
+from .errors import PublishError as PublishError
+from .errors import ReadOnlyStoreError as ReadOnlyStoreError
+from .errors import SchemaVersionError as SchemaVersionError
+from .errors import StoreError as StoreError
+from .errors import UnknownArtefactError as UnknownArtefactError
+from .errors import UnknownIdError as UnknownIdError
+from .errors import VersionInUseError as VersionInUseError
+from .keys import cache_key as cache_key
+from .keys import canonical_json as canonical_json
+from .keys import make_version_id as make_version_id
+from .mcap_io import McapData as McapData
+from .mcap_io import McapRecorder as McapRecorder
+from .mcap_io import McapRecording as McapRecording
+from .mcap_io import open_mcap as open_mcap
+from .mcap_io import read_mcap as read_mcap
+from .parquet_io import read_table as read_table
+from .parquet_io import write_table as write_table
+from .store import SCHEMA_VERSION as SCHEMA_VERSION
+from .store import Draft as Draft
+from .store import GcReport as GcReport
+from .store import RebuildReport as RebuildReport
+from .store import RemoveReport as RemoveReport
+from .store import Store as Store
+from .store import VerifyReport as VerifyReport
+from .store import Version as Version
 
 __all__ = [
     "AmbiguousIdError",

@@ -11,62 +11,11 @@ the small-signal models (:func:`p2_from_params`, :func:`linearize`), the energy 
 :func:`run_closed_loop_batch`), plus everything of :mod:`workbench.rig.base` (the protocols, the
 optional rig capabilities, the errors).
 
-Submodules load on first use (PEP 562), so ``from workbench.rig import RigParams`` does not pay
+Submodules load on first use (Scientific Python SPEC 1: ``lazy_loader`` with the
+``__init__.pyi`` stub beside this file, which type checkers read), so ``from workbench.rig import RigParams`` does not pay
 for compiling or loading the numba kernels; a cached ``workbench run`` stays fast.
 """
 
-from importlib import import_module
+import lazy_loader as _lazy
 
-from workbench.rig.base import (
-    CHANNEL_UNITS,
-    Controller,
-    CountsSamples,
-    ExportsStateSpace,
-    HasEquilibrium,
-    Recording,
-    ReportsUnsaturated,
-    Rig,
-    RigError,
-    RigParamError,
-    SafetyAbort,
-    Sample,
-    SelfPaced,
-    SupportsCompiledLoop,
-    SupportsOpenLoop,
-)
-
-_LAZY = {
-    "workbench.rig.energy": ("ACCOUNTING_DEFINITIONS", "HYBRID_ACCOUNTINGS", "VALVE_ACCOUNTINGS", "electrical_energy_j",
-                             "fixed_pump_energy_j", "on_demand_energy_j", "saving_percent"),
-    "workbench.rig.closed_loop": ("ControllerStateSpace", "LoopCase", "PlantSnapshot", "run_closed_loop_batch",
-                                  "run_compiled"),
-    "workbench.rig.linear": ("LinearRig",),
-    "workbench.rig.linearize": ("LinearModel", "linearize", "p2_from_params", "p2_tf", "sliding_params"),
-    "workbench.rig.loop": ("run_closed_loop", "run_open_loop"),
-    "workbench.rig.net": ("NetworkRig", "RigObserver", "RigServer", "ServerConfig", "ServerThread"),
-    "workbench.rig.params": ("DEFAULT_TOML_PATH", "PARAM_GROUPS", "RigParams"),
-    "workbench.rig.replay": ("ReplayRig", "metadata_mismatches"),
-    "workbench.rig.safety": ("SafetyLimits", "SafetySupervisor"),
-    "workbench.rig.signals": ("PrbsInfo", "SignalError", "chirp", "ladder", "prbs", "prbs_info", "saw", "sine",
-                              "step"),
-    "workbench.rig.sim": ("OperatingPoint", "SimulatedRig", "measure_force", "operating_point", "simulate_batch"),
-    "workbench.rig.valve": ("CylinderLoad", "ValveParams", "ValveRig", "valve_equilibrium"),
-}
-_WHERE = {name: module for module, names in _LAZY.items() for name in names}
-
-__all__ = ["CHANNEL_UNITS", "Controller", "CountsSamples", "ExportsStateSpace", "HasEquilibrium", "Recording",
-           "ReportsUnsaturated", "Rig", "RigError", "RigParamError", "SafetyAbort", "Sample", "SelfPaced",
-           "SupportsCompiledLoop", "SupportsOpenLoop", *_WHERE]
-
-
-def __getattr__(name: str):
-    module = _WHERE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'workbench.rig' has no attribute {name!r}")
-    value = getattr(import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(__all__)
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)
