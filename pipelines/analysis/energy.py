@@ -293,11 +293,10 @@ def compare_energy(
         r = energy_setpoint_n(name, t)
         check_reachable(name, r, limit_n)
         setpoints[name] = r
-    if controller_factory is None:
-        def make_controller(system: str, ts_s: float, tf_s: float | None):
-            return paper_pid(system, ts_s, tf_s, anti_windup=anti_windup, derivative_on=derivative_on)
-    else:
-        make_controller = controller_factory
+    def make_controller(system: str, ts_s: float, tf_s: float | None) -> Controller:
+        if controller_factory is not None:
+            return controller_factory(system, ts_s, tf_s)
+        return paper_pid(system, ts_s, tf_s, anti_windup=anti_windup, derivative_on=derivative_on)
     displacement = float(rig_params.pump_displacement_m3_per_rad)
 
     comparisons = []
@@ -306,6 +305,7 @@ def compare_energy(
         preload = float(r[0])
         runs = {}
         for system in ("hybrid", "valve"):
+            rig: SimulatedRig | ValveRig
             if system == "hybrid":
                 rig = SimulatedRig(rig_params, seed=seed + i, noise=noise)
             else:
@@ -313,7 +313,7 @@ def compare_energy(
             controller = make_controller(system, ts, derivative_filter_s)
             try:
                 rec = run_closed_loop(rig, controller, r[:-1], preload_n=preload)
-                extra = rig.extra_channels() if system == "valve" else {}
+                extra = rig.extra_channels() if isinstance(rig, ValveRig) else {}
             finally:
                 rig.close()
             if rec.aborted is not None:

@@ -124,14 +124,14 @@ def open_rig(rig_ref: str, params: RigParams, *, seed: int, noise: bool, expect:
 
         df, digest, metadata = _replay_source(rig_ref.removeprefix("replay:"))
         try:
-            rig = ReplayRig(table_to_recording(df), metadata=metadata, expect=expect,
-                            accept_mismatch=accept_mismatch)
+            replay = ReplayRig(table_to_recording(df), metadata=metadata, expect=expect,
+                               accept_mismatch=accept_mismatch)
         except RigError as exc:
             raise PipelineError(f"replay: {exc}") from None
-        key = {"rig": "replay", "replay_sha256": digest}
-        if rig.mismatches:
-            key["replay_mismatch"] = list(rig.mismatches)
-        return rig, key
+        key: dict = {"rig": "replay", "replay_sha256": digest}
+        if replay.mismatches:
+            key["replay_mismatch"] = list(replay.mismatches)
+        return replay, key
     raise PipelineError(f"unknown rig {rig_ref!r}: expected sim, tcp://HOST:PORT or replay:FILE")
 
 

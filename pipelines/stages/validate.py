@@ -11,6 +11,7 @@ run, keeps its data, marks the version ``aborted`` and the CLI exits non-zero wi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -59,9 +60,8 @@ def controller_factories(design_version, baselines: tuple[str, ...], ts_s: float
         if name == "paper":
             out["paper"] = lambda: paper_controller(ts_s, duty_limits=duty_limits)
         else:
-            out[name] = (lambda n=name: PidController.from_paper(n, ts_s, duty_limits=duty_limits,
-                                                                  derivative_filter_s=PID_DERIVATIVE_FILTER_S,
-                                                                  anti_windup="clamp"))
+            out[name] = functools.partial(PidController.from_paper, name, ts_s, duty_limits=duty_limits,
+                                          derivative_filter_s=PID_DERIVATIVE_FILTER_S, anti_windup="clamp")
     return out
 
 
