@@ -139,8 +139,8 @@ def _scenario_runs():
     """(params, controller factory, set-point, preload, seed) of the validate stage's first ladders."""
     import workbench.pipelines.cli  # noqa: F401  (loads the pipelines package in its import order)
     from workbench.design.pid import PidController
-    from workbench.pipelines.scenarios import load_scenarios
-    from workbench.pipelines.stage_validate import PID_DERIVATIVE_FILTER_S, paper_controller
+    from workbench.pipelines.config.scenarios import load_scenarios
+    from workbench.pipelines.stages.validate import PID_DERIVATIVE_FILTER_S, paper_controller
 
     base = RigParams()
     lim = (base.duty_min, base.duty_max)
@@ -273,8 +273,8 @@ def validate_stage_section() -> dict:
     from workbench.datasets import Store
     from workbench.design import controller_dict
     from workbench.design.paper import paper_f, paper_g, paper_spec
-    from workbench.pipelines.campaign import ValidateOptions
-    from workbench.pipelines.stage_validate import validate
+    from workbench.pipelines.config.campaign import ValidateOptions
+    from workbench.pipelines.stages.validate import validate
     from workbench.rig import loop
 
     out: dict = {"design": "paper G (Eq. 8) and F (Eq. 9) as a design version", "options": "ValidateOptions()"}

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from workbench.datasets import Store
 from workbench.pipelines.cli import app
 from workbench.pipelines.stages import STAGE_PREFIXES
-from workbench.pipelines.store_commands import GC_CONFIRM_FRACTION, GC_CONFIRM_OBJECTS
+from workbench.pipelines.cli.store_commands import GC_CONFIRM_FRACTION, GC_CONFIRM_OBJECTS
 
 WIDE = {"COLUMNS": "250"}
 READ_COMMANDS = [["ls"], ["ls", "--json"], ["show", "acq-0"], ["lineage", "acq-0"], ["verify"], ["gc"],
