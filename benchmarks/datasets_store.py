@@ -136,7 +136,8 @@ def main() -> None:
         assert store.find_cached("identify", params, [], "bench") is not None
         out["cache_hit_lookup_find_cached"] = _timed(lambda: store.find_cached("identify", params, [], "bench"),
                                                      200)
-        prefix = store.catalog()["id"].iloc[0][:8]
+        first = store.catalog()["id"].iloc[0]
+        prefix = first[: first.index("-") + 7]  # the stage prefix and 6 hex digits
         out["resolve_prefix"] = _timed(lambda: store.resolve(prefix), 50)
         out["verify_whole_store"] = _timed(lambda: store.verify(), 1)
 
