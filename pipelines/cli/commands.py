@@ -327,7 +327,8 @@ def sim_rig_factory(params_file: Path | None, *, default_noise: bool = True):
 @rig_app.command("serve")
 def rig_serve(
     host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback; others need --allow-remote)."),
-    port: int = typer.Option(7600, "--port", help="TCP port (0 picks a free one and prints it)."),
+    port: int = typer.Option(7600, "--port", min=0, max=65535,
+                             help="TCP port, 0-65535 (0 picks a free one and prints it)."),
     pace: str = typer.Option("lockstep", "--pace", help="lockstep (as fast as the client) or realtime (1/Ts)."),
     rig_params: Path = typer.Option(None, "--rig-params", help="TOML of RigParams overrides."),
     max_connections: int = typer.Option(None, "--max-connections", help="Stop after this many connections."),

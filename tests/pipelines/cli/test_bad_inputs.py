@@ -136,3 +136,9 @@ def test_native_writes_to_stdout_land_on_stderr(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout == "result-id\n"
     assert "DGESDD" in out.stderr
+
+
+def test_rig_serve_refuses_a_port_out_of_range(tmp_path):
+    res = _run(tmp_path, "rig", "serve", "--port", "99999")
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert "--port" in res.output and "65535" in res.output
