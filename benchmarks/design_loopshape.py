@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.design import FeedbackCost, bounds, check, loopshape, prefilter, templates
-from workbench.design.loopshape import FAST_DEFAULTS
+from workbench.design.loopshape_search import FAST_DEFAULTS
 from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
 
 SEEDS = (0, 1, 2, 3, 4)

@@ -53,9 +53,15 @@ class DiscreteFilter:
         return {"b": list(self.b), "a": list(self.a), "ts_s": self.ts_s, "method": self.method,
                 "prewarp_rad_s": self.prewarp_rad_s}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> DiscreteFilter:
+        """The inverse of :meth:`to_dict` (``method`` defaults to tustin)."""
+        return cls(tuple(d["b"]), tuple(d["a"]), float(d["ts_s"]), d.get("method", "tustin"),
+                   d.get("prewarp_rad_s"))
 
-def discretise(sys: control.TransferFunction, ts_s: float, method: str = "tustin",
-               prewarp_rad_s: float | None = None) -> DiscreteFilter:
+
+def discretise_filter(sys: control.TransferFunction, ts_s: float, method: str = "tustin",
+                      prewarp_rad_s: float | None = None) -> DiscreteFilter:
     """``sys`` at ``ts_s`` by ``tustin`` (optionally prewarped at ``prewarp_rad_s``) or ``zoh``."""
     if method not in ("tustin", "zoh"):
         raise SpecError("method", method, "one of tustin, zoh")
@@ -83,17 +89,17 @@ def controller_dict(G: control.TransferFunction, F: control.TransferFunction | N
     (b, a at ``ts_s``), and the structure parameters."""
     out = {"ts_s": float(ts_s), "method": method, "prewarp_rad_s": prewarp_rad_s,
            "units": units or {"G": "duty per N", "F": "1 (force to force)"},
-           "G": {"continuous": _tf_dict(G), "discrete": discretise(G, ts_s, method, prewarp_rad_s).to_dict()}}
+           "G": {"continuous": _tf_dict(G), "discrete": discretise_filter(G, ts_s, method, prewarp_rad_s).to_dict()}}
     if F is not None:
-        out["F"] = {"continuous": _tf_dict(F), "discrete": discretise(F, ts_s, method, prewarp_rad_s).to_dict()}
+        out["F"] = {"continuous": _tf_dict(F), "discrete": discretise_filter(F, ts_s, method, prewarp_rad_s).to_dict()}
     if structure_params is not None:
         out["structure"] = structure_params
     return out
 
 
 def filter_from_dict(d: dict) -> DiscreteFilter:
-    return DiscreteFilter(tuple(d["b"]), tuple(d["a"]), float(d["ts_s"]), d.get("method", "tustin"),
-                          d.get("prewarp_rad_s"))
+    """:meth:`DiscreteFilter.from_dict` (kept for the callers in the pipelines)."""
+    return DiscreteFilter.from_dict(d)
 
 
 class QftController:

@@ -1,7 +1,10 @@
 """Plant families: any plant given as a function of interval parameters, or measured responses.
 
-Two kinds share one small interface (``param_names``, ``samples``, ``response``,
-``nominal_response``, ``nominal_params``, ``has_tf``):
+Two kinds share one small interface, the :class:`PlantFamily` protocol (``kind``,
+``param_names``, ``samples``, ``response``, ``nominal_response``, ``nominal_params``,
+``has_tf``, ``polys``, ``corner_mask``, ``response_range_rad_s``, ...); what only one kind has
+is in :class:`ParametricPlantFamily` (the parameter box) and :class:`FrfPlantFamily` (the
+measured grid), told apart by ``kind`` (:func:`is_parametric`, :func:`is_frf`):
 
 * :class:`ParametricFamily` — a box of interval parameters and a ``build`` function mapping
   parameter arrays to polynomial coefficients (highest power first), or an ``frf`` callable
@@ -18,8 +21,10 @@ from __future__ import annotations
 
 import itertools
 import logging
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, Protocol, TypeGuard
 
 import control
 import numpy as np
@@ -29,6 +34,66 @@ from workbench.design.errors import DesignError, SpecError
 log = logging.getLogger(__name__)
 
 Params = dict[str, np.ndarray]
+
+#: The two kinds of plant family.
+FamilyKind = Literal["parametric", "frf"]
+
+
+class PlantFamily(Protocol):
+    """What templates, bounds, loop shaping, the prefilter and the check need of a plant set.
+
+    Responses in N per duty; ``params`` is a dict of equal-length arrays (one entry per plant)
+    as returned by ``samples``. ``polys``/``tf``/``nominal_tf`` raise :class:`DesignError`
+    unless ``has_tf``. ``response_range_rad_s``: where ``response`` is defined ((0, inf) for a
+    model). ``corner_mask``: which of ``params`` are corners of a parameter box (none for
+    measured responses)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def kind(self) -> FamilyKind: ...
+    @property
+    def param_names(self) -> list[str]: ...
+    @property
+    def has_tf(self) -> bool: ...
+    @property
+    def nominal_params(self) -> dict[str, float]: ...
+    def samples(self, n_edge: int = ..., n_interior: int = ...,
+                rng: np.random.Generator | None = ...) -> Params: ...
+    def response(self, omega_rad_s: np.ndarray, params: Params) -> np.ndarray: ...
+    def nominal_response(self, omega_rad_s: np.ndarray) -> np.ndarray: ...
+    def nominal_phase_rad(self, omega_rad_s: np.ndarray) -> np.ndarray: ...
+    def validate(self, params: Params) -> None: ...
+    def polys(self, params: Params) -> tuple[np.ndarray, np.ndarray]: ...
+    def tf(self, sample: dict[str, float]) -> control.TransferFunction: ...
+    def nominal_tf(self) -> control.TransferFunction: ...
+    def response_range_rad_s(self) -> tuple[float, float]: ...
+    def corner_mask(self, params: Params) -> np.ndarray: ...
+
+
+class ParametricPlantFamily(PlantFamily, Protocol):
+    """A family over a box of interval parameters (``kind == "parametric"``)."""
+
+    @property
+    def param_ranges(self) -> dict[str, tuple[float, float]]: ...
+    def corners(self) -> Params: ...
+
+
+class FrfPlantFamily(PlantFamily, Protocol):
+    """A family of measured responses on a grid (``kind == "frf"``)."""
+
+    @property
+    def omega_rad_s(self) -> np.ndarray: ...
+
+
+def is_parametric(family: PlantFamily) -> TypeGuard[ParametricPlantFamily]:
+    """``family`` is a parameter box (templates refine, corners exist)."""
+    return family.kind == "parametric"
+
+
+def is_frf(family: PlantFamily) -> TypeGuard[FrfPlantFamily]:
+    """``family`` is measured responses on a grid."""
+    return family.kind == "frf"
 
 
 def _horner(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -100,12 +165,38 @@ class ParametricFamily:
         if self.build is not None:
             corners = self._corners()
             self.validate(corners)
-            self.validate({k: np.array([v]) for k, v in self.nominal.items()})
+            self.validate({k: np.array([v]) for k, v in self._nominal.items()})
+
+    @property
+    def _nominal(self) -> dict[str, float]:
+        if self.nominal is None:  # set by __post_init__
+            raise DesignError(f"family {self.name!r} has no nominal plant", reason="no_nominal")
+        return self.nominal
 
     # --- sampling ------------------------------------------------------------------------
     @property
+    def kind(self) -> Literal["parametric"]:
+        return "parametric"
+
+    @property
     def param_names(self) -> list[str]:
         return list(self.param_ranges)
+
+    def response_range_rad_s(self) -> tuple[float, float]:
+        return (0.0, math.inf)
+
+    def corners(self) -> Params:
+        """The corners of the box, each once (``samples(n_edge=2, n_interior=0)``)."""
+        return self.samples(n_edge=2, n_interior=0)
+
+    def corner_mask(self, params: Params) -> np.ndarray:
+        """Which of ``params`` lie (to ``np.isclose``) on a corner of the box."""
+        n = len(next(iter(params.values())))
+        mask = np.ones(n, dtype=bool)
+        for k in self.param_names:
+            lo_k, hi_k = self.param_ranges[k]
+            mask &= np.isclose(params[k], lo_k) | np.isclose(params[k], hi_k)
+        return mask
 
     @property
     def has_tf(self) -> bool:
@@ -175,10 +266,10 @@ class ParametricFamily:
 
     @property
     def nominal_params(self) -> dict[str, float]:
-        return dict(self.nominal)
+        return dict(self._nominal)
 
     def nominal_response(self, omega_rad_s: np.ndarray) -> np.ndarray:
-        return self.response(omega_rad_s, {k: np.array([v]) for k, v in self.nominal.items()})[:, 0]
+        return self.response(omega_rad_s, {k: np.array([v]) for k, v in self._nominal.items()})[:, 0]
 
     def nominal_phase_rad(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """Continuous (unwrapped) phase of the nominal plant, rad."""
@@ -187,7 +278,7 @@ class ParametricFamily:
             fine = np.geomspace(min(w.min(), 1e-4), w.max(), 4000)
             ph = np.unwrap(np.angle(self.nominal_response(fine)))
             return np.interp(np.log(w), np.log(fine), ph)
-        num, den = self.polys({k: np.array([v]) for k, v in self.nominal.items()})
+        num, den = self.polys({k: np.array([v]) for k, v in self._nominal.items()})
         return continuous_phase_rad(num[0], den[0], omega_rad_s)
 
     def tf(self, sample: dict[str, float]) -> control.TransferFunction:
@@ -196,7 +287,7 @@ class ParametricFamily:
         return control.tf(list(np.trim_zeros(num[0], "f")), list(np.trim_zeros(den[0], "f")))
 
     def nominal_tf(self) -> control.TransferFunction:
-        return self.tf(self.nominal)
+        return self.tf(self._nominal)
 
     def validate(self, params: Params) -> None:
         """Raise :class:`DesignError` if a sampled plant is improper or (unless allowed) unstable."""
@@ -216,6 +307,14 @@ class ParametricFamily:
                                   reason="unstable_plant", params=where)
 
 
+def _pair(name: str, rng: Sequence[float]) -> tuple[float, float]:
+    """An interval (lo, hi); anything but two values raises :class:`SpecError` naming it."""
+    vals = tuple(rng)
+    if len(vals) != 2:
+        raise SpecError(f"param_ranges.{name}", rng, "a pair (lo, hi)")
+    return (vals[0], vals[1])
+
+
 def p2_family(k_n_per_duty: tuple[float, float], t1_s: tuple[float, float], t2_s: tuple[float, float],
               nominal: dict[str, float] | None = None, name: str = "p2") -> ParametricFamily:
     """P(s) = k / ((1 + t1 s)(1 + t2 s)), k in N per duty; parameters ``k``, ``t1``, ``t2``.
@@ -229,7 +328,7 @@ def p2_family(k_n_per_duty: tuple[float, float], t1_s: tuple[float, float], t2_s
 
     if nominal is None:
         nominal = {"k": k_n_per_duty[0], "t1": t1_s[1], "t2": t2_s[1]}
-    return ParametricFamily(name, {"k": tuple(k_n_per_duty), "t1": tuple(t1_s), "t2": tuple(t2_s)},
+    return ParametricFamily(name, {"k": _pair("k", k_n_per_duty), "t1": _pair("t1", t1_s), "t2": _pair("t2", t2_s)},
                             build=build, nominal=nominal)
 
 
@@ -242,7 +341,7 @@ def integrator_lag_family(k: tuple[float, float], a_rad_s: tuple[float, float],
         den = np.stack([np.ones_like(a), a, np.zeros_like(a)], axis=1)
         return (k_ * a)[:, None], den
 
-    return ParametricFamily(name, {"k": tuple(k), "a": tuple(a_rad_s)}, build=build, nominal=nominal)
+    return ParametricFamily(name, {"k": _pair("k", k), "a": _pair("a", a_rad_s)}, build=build, nominal=nominal)
 
 
 def second_order_zero_family(k: tuple[float, float], wn_rad_s: tuple[float, float],
@@ -256,8 +355,8 @@ def second_order_zero_family(k: tuple[float, float], wn_rad_s: tuple[float, floa
         den = np.stack([np.ones_like(wn), 2 * z * wn, wn**2], axis=1)
         return num, den
 
-    return ParametricFamily(name, {"k": tuple(k), "wn": tuple(wn_rad_s), "zeta": tuple(zeta),
-                                   "a": tuple(a_rad_s)}, build=build, nominal=nominal)
+    return ParametricFamily(name, {"k": _pair("k", k), "wn": _pair("wn", wn_rad_s), "zeta": _pair("zeta", zeta),
+                                   "a": _pair("a", a_rad_s)}, build=build, nominal=nominal)
 
 
 @dataclass(frozen=True)
@@ -275,6 +374,8 @@ class FrfFamily:
     responses: np.ndarray
     nominal_index: int = 0
     labels: tuple[str, ...] | None = None
+    _logmag: np.ndarray = field(init=False, repr=False, compare=False)
+    _phase: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         w = np.asarray(self.omega_rad_s, dtype=float)
@@ -297,8 +398,19 @@ class FrfFamily:
         object.__setattr__(self, "_phase", phase)
 
     @property
+    def kind(self) -> Literal["frf"]:
+        return "frf"
+
+    @property
     def param_names(self) -> list[str]:
         return ["experiment"]
+
+    def response_range_rad_s(self) -> tuple[float, float]:
+        return (float(self.omega_rad_s[0]), float(self.omega_rad_s[-1]))
+
+    def corner_mask(self, params: Params) -> np.ndarray:
+        """Measured responses have no box: no sample is a corner."""
+        return np.zeros(len(params["experiment"]), dtype=bool)
 
     @property
     def has_tf(self) -> bool:
@@ -336,10 +448,13 @@ class FrfFamily:
     def nominal_phase_rad(self, omega_rad_s: np.ndarray) -> np.ndarray:
         return self._interp(omega_rad_s, np.array([self.nominal_index]))[1][:, 0]
 
-    def polys(self, params: Params):
+    def polys(self, params: Params) -> tuple[np.ndarray, np.ndarray]:
         raise DesignError(f"family {self.name!r} is given by measured responses only", reason="no_tf")
 
-    def tf(self, sample):
+    def tf(self, sample: dict[str, float]) -> control.TransferFunction:
+        raise DesignError(f"family {self.name!r} is given by measured responses only", reason="no_tf")
+
+    def nominal_tf(self) -> control.TransferFunction:
         raise DesignError(f"family {self.name!r} is given by measured responses only", reason="no_tf")
 
     def validate(self, params: Params) -> None:

@@ -159,18 +159,18 @@ def paper_family(nominal: dict[str, float] | None = None):
     """
     from workbench.design.family import p2_family
 
-    k_si = tuple(float(plant_gain_paper_to_si(k)) for k in PAPER_K1_RANGE)
+    k_si = (float(plant_gain_paper_to_si(PAPER_K1_RANGE[0])), float(plant_gain_paper_to_si(PAPER_K1_RANGE[1])))
     return p2_family(k_si, PAPER_TP1_RANGE_S, PAPER_TP2_RANGE_S, nominal=nominal, name="paper_eq2")
 
 
 def paper_spec(ts_s: float = 0.01):
     """The spec of section 4.2: Eq. (5) tracking models, Eq. (6) M = 1.4, Eq. (7) |S| <= 1.2,
     the design frequencies, and the time-domain intent (settling 1.5 s, overshoot <= 10 %)."""
-    from workbench.design.spec import Spec, Tracking
+    from workbench.design.spec import Spec, Tracking, Weight
 
     tu, tl = paper_tu(), paper_tl()
     tracking = Tracking(tu_num=tuple(tu.num[0][0]), tu_den=tuple(tu.den[0][0]),
                         tl_num=tuple(tl.num[0][0]), tl_den=tuple(tl.den[0][0]),
                         settling_time_s=PAPER_SETTLING_TIME_S, overshoot_max=PAPER_OVERSHOOT_MAX)
     return Spec(omegas_rad_s=PAPER_DESIGN_OMEGAS_RAD_S, robust_stability_m=PAPER_ROBUST_STABILITY_M,
-                sensitivity=PAPER_SENSITIVITY_MAX, tracking=tracking, ts_s=ts_s)
+                sensitivity=Weight(value=PAPER_SENSITIVITY_MAX), tracking=tracking, ts_s=ts_s)

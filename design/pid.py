@@ -41,6 +41,11 @@ import control
 from workbench.design.errors import SpecError
 
 
+def _is_real(value: object) -> bool:
+    """``value`` is a real number (``numbers.Real``: int, float, numpy scalars; not complex)."""
+    return isinstance(value, numbers.Real)
+
+
 class PidParamError(SpecError):
     """A PID parameter is outside its range; ``field``, ``value``, ``allowed`` say which."""
 
@@ -77,9 +82,9 @@ class PidController:
                  derivative_filter_s: float | None = None, derivative_on: str = "measurement",
                  anti_windup: str | None = "back_calculation", tracking_time_s: float | None = None) -> None:
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value >= 0):
+            if not (_is_real(value) and math.isfinite(value) and value >= 0):
                 raise PidParamError(name, value, "a finite gain >= 0")
-        if not (isinstance(ts_s, numbers.Real) and math.isfinite(ts_s) and ts_s > 0):
+        if not (_is_real(ts_s) and math.isfinite(ts_s) and ts_s > 0):
             raise PidParamError("ts_s", ts_s, "a finite period > 0 s")
         lo, hi = duty_limits
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):

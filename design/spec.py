@@ -108,18 +108,36 @@ class Weight:
             return cls(**obj)
         raise SpecError(name, obj, "a number or a table {num = [...], den = [...]}")
 
+    def to_spec_value(self) -> float | dict:
+        """The value in a spec table: the bare number for a constant, else :meth:`to_dict`."""
+        return self.value if self.value is not None else self.to_dict()
+
     def mag(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """|W(j omega)| at each frequency (same shape as ``omega_rad_s``)."""
         w = np.asarray(omega_rad_s, dtype=float)
         if self.value is not None:
             return np.full(w.shape, self.value)
+        num, den = self._tf()
         s = 1j * w
-        return np.abs(np.polyval(self.num, s) / np.polyval(self.den, s))
+        return np.abs(np.polyval(num, s) / np.polyval(den, s))
 
-    def to_obj(self) -> float | dict:
+    def _tf(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.num is None or self.den is None:
+            raise SpecError("weight", self, "a transfer function num/den")
+        return np.asarray(self.num), np.asarray(self.den)
+
+    def to_dict(self) -> dict:
+        """``{"value": v}`` or ``{"num": [...], "den": [...]}``; :meth:`from_dict` inverts it."""
         if self.value is not None:
-            return self.value
-        return {"num": list(self.num), "den": list(self.den)}
+            return {"value": self.value}
+        num, den = self._tf()
+        return {"num": [float(v) for v in num], "den": [float(v) for v in den]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Weight:
+        """A weight from :meth:`to_dict`'s form; unknown keys raise :class:`SpecError`."""
+        _check_keys(d, cls, "weight")
+        return cls(**d)
 
 
 def _step(num, den, t):
@@ -235,31 +253,48 @@ class Tracking:
             object.__setattr__(self, "tl_num", tl_num)
             object.__setattr__(self, "tl_den", tl_den)
 
+    def models(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(tu_num, tu_den, tl_num, tl_den) as arrays (always set after construction)."""
+        if self.tu_num is None or self.tu_den is None or self.tl_num is None or self.tl_den is None:
+            raise SpecError("tracking", "no models", "tu_num/tu_den/tl_num/tl_den")
+        return np.asarray(self.tu_num), np.asarray(self.tu_den), np.asarray(self.tl_num), np.asarray(self.tl_den)
+
     def tu(self) -> control.TransferFunction:
-        return control.tf(list(self.tu_num), list(self.tu_den))
+        num, den, _, _ = self.models()
+        return control.tf(list(num), list(den))
 
     def tl(self) -> control.TransferFunction:
-        return control.tf(list(self.tl_num), list(self.tl_den))
+        _, _, num, den = self.models()
+        return control.tf(list(num), list(den))
 
     def tu_mag(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        num, den, _, _ = self.models()
         s = 1j * np.asarray(omega_rad_s, dtype=float)
-        return np.abs(np.polyval(self.tu_num, s) / np.polyval(self.tu_den, s))
+        return np.abs(np.polyval(num, s) / np.polyval(den, s))
 
     def tl_mag(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        _, _, num, den = self.models()
         s = 1j * np.asarray(omega_rad_s, dtype=float)
-        return np.abs(np.polyval(self.tl_num, s) / np.polyval(self.tl_den, s))
+        return np.abs(np.polyval(num, s) / np.polyval(den, s))
 
     def delta_db(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """Allowed variation 20 log|Tu| - 20 log|Tl| in dB at each frequency."""
         return 20 * np.log10(self.tu_mag(omega_rad_s)) - 20 * np.log10(self.tl_mag(omega_rad_s))
 
-    def to_obj(self) -> dict:
+    def to_dict(self) -> dict:
+        """The set fields (models as lists); :meth:`from_dict` inverts it."""
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)
             if v is not None:
                 out[f.name] = list(v) if isinstance(v, tuple) else v
         return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Tracking:
+        """Tracking from a table of its fields; unknown keys raise :class:`SpecError`."""
+        _check_keys(d, cls, "tracking")
+        return cls(**d)
 
 
 _WEIGHT_FIELDS = ("sensitivity", "input_disturbance", "control_effort")
@@ -304,8 +339,7 @@ class Spec:
             # |S| <= W < 1 at every frequency is impossible for a strictly proper loop
             raise SpecError("sensitivity", self.sensitivity.value, "a constant bound > 1 (or a frequency weight)")
         if isinstance(self.tracking, dict):
-            _check_keys(self.tracking, Tracking, "tracking")
-            object.__setattr__(self, "tracking", Tracking(**self.tracking))
+            object.__setattr__(self, "tracking", Tracking.from_dict(self.tracking))
         elif self.tracking is not None and not isinstance(self.tracking, Tracking):
             raise SpecError("tracking", self.tracking, "a table or a Tracking")
         ts = self.ts_s
@@ -368,9 +402,9 @@ class Spec:
         for name in _WEIGHT_FIELDS:
             w = getattr(self, name)
             if w is not None:
-                out[name] = w.to_obj()
+                out[name] = w.to_spec_value()
         if self.tracking is not None:
-            out["tracking"] = self.tracking.to_obj()
+            out["tracking"] = self.tracking.to_dict()
         return out
 
     def weight_mag(self, name: str, omega_rad_s: np.ndarray) -> np.ndarray:

@@ -66,7 +66,7 @@ def paper_controllers():
 
 def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
     from workbench.design import FeedbackCost
-    from workbench.design.check import tf_coeffs
+    from workbench.design import tf_coeffs
 
     num, den = tf_coeffs(G)
     return FeedbackCost(family, ts_s)(num, den)

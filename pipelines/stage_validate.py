@@ -81,7 +81,8 @@ def controller_from_dict(d: dict, *, duty_limits: tuple[float, float]):
 
 def paper_controller(ts_s: float, *, duty_limits: tuple[float, float]):
     """The published G (Eq. 8) and F (Eq. 9), acting on newtons, Tustin at ``ts_s``."""
-    from workbench.design import QftController, discretise
+    from workbench.design import QftController
+    from workbench.design import discretise_filter as discretise
     from workbench.design.paper import paper_f, paper_g
 
     return QftController(discretise(paper_g(), ts_s), discretise(paper_f(), ts_s), duty_limits=duty_limits)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from workbench.design import Spec, bounds
-from workbench.design.templates import Templates
+from workbench.design._templates import Templates
 
 P0 = 0.5 * np.exp(-0.7j)   # nominal response at the one design frequency
 

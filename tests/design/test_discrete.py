@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from workbench.design import QftController, SpecError, controller_dict, discretise, filter_from_dict
+from workbench.design import QftController, SpecError, controller_dict, discretise_filter, filter_from_dict
 from workbench.design.paper import paper_f, paper_g
 from workbench.rig.base import Controller
 
@@ -15,23 +15,23 @@ from workbench.rig.base import Controller
 def test_tustin_and_zoh_match_control():
     g = paper_g()
     for method in ("tustin", "zoh"):
-        d = discretise(g, 0.01, method)
+        d = discretise_filter(g, 0.01, method)
         ref = control.sample_system(g, 0.01, method=method)
         w = np.array([0.1, 1.0, 10.0])
         z = np.exp(1j * w * 0.01)
         got = np.polyval(d.b[::-1], 1 / z) / np.polyval(d.a[::-1], 1 / z)
         want = control.frequency_response(ref, w).complex.ravel()
         assert np.allclose(got, want, rtol=1e-9)
-    f = discretise(paper_f(), 0.01)
+    f = discretise_filter(paper_f(), 0.01)
     assert f.dc_gain() == pytest.approx(1.0, rel=1e-9)
-    pw = discretise(paper_g(), 0.01, prewarp_rad_s=20.0)
+    pw = discretise_filter(paper_g(), 0.01, prewarp_rad_s=20.0)
     z = np.exp(1j * 20.0 * 0.01)
     got = np.polyval(pw.b[::-1], 1 / z) / np.polyval(pw.a[::-1], 1 / z)
     want = control.frequency_response(paper_g(), [20.0]).complex[0, 0] if False else \
         np.polyval(paper_g().num[0][0], 20j) / np.polyval(paper_g().den[0][0], 20j)
     assert abs(got - want) < 1e-9 * abs(want)   # prewarping is exact at its frequency
     with pytest.raises(SpecError):
-        discretise(paper_g(), 0.01, "euler")
+        discretise_filter(paper_g(), 0.01, "euler")
 
 
 def test_controller_dict_is_json_safe():
@@ -49,7 +49,7 @@ def _linear_signals(n=3000, seed=0):
 
 
 def test_linear_range_equals_lfilter():
-    g, f = discretise(paper_g(), 0.01), discretise(paper_f(), 0.01)
+    g, f = discretise_filter(paper_g(), 0.01), discretise_filter(paper_f(), 0.01)
     r, y = _linear_signals()
     for aw in (True, False):
         c = QftController(g, f, duty_limits=(-1e6, 1e6), anti_windup=aw)
@@ -61,7 +61,7 @@ def test_linear_range_equals_lfilter():
 
 
 def test_protocol_and_bumpless_reset():
-    c = QftController(discretise(paper_g(), 0.01), discretise(paper_f(), 0.01))
+    c = QftController(discretise_filter(paper_g(), 0.01), discretise_filter(paper_f(), 0.01))
     assert isinstance(c, Controller) and c.ts_s == 0.01
     c.reset(5000.0, 5000.0, 0.37)
     u = [c.step(5000.0, 5000.0) for _ in range(500)]
@@ -87,7 +87,7 @@ def _p2_closed_loop(controller, r_n, n, k=10000.0, t1=0.2, t2=5.0, ts=0.01):
 
 def test_anti_windup_prevents_windup_overshoot():
     # a set-point the duty limit cannot reach quickly: the duty saturates for a long time
-    g = discretise(paper_g() * 10, 0.01)
+    g = discretise_filter(paper_g() * 10, 0.01)
     lim = (-0.3, 0.3)
     r = 2500.0
     y_aw, u_aw = _p2_closed_loop(QftController(g, None, duty_limits=lim, anti_windup=True), r, 3000)
@@ -103,7 +103,7 @@ def test_anti_windup_prevents_windup_overshoot():
 def test_duty_unsat_is_the_unclipped_output():
     # without anti-windup the unsaturated output is exactly the linear filter of the error,
     # whatever the clipping; the returned duty is its clipped value
-    g = discretise(paper_g(), 0.01)
+    g = discretise_filter(paper_g(), 0.01)
     _, y = _linear_signals(n=2000, seed=3)
     y = 400.0 * y
     lim = (-0.2, 0.3)

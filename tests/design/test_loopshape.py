@@ -1,7 +1,6 @@
 """Automatic loop shaping, prefilter and the full check on the paper's problem."""
 
 import functools
-import importlib
 
 import control
 import numpy as np
@@ -9,8 +8,9 @@ import pytest
 from scipy import signal
 
 from workbench.design import (
-    STRUCTURES,
+    CONTROLLER_STRUCTURES,
     FeedbackCost,
+    ShapeParams,
     SpecError,
     bounds,
     check,
@@ -19,7 +19,8 @@ from workbench.design import (
     prefilter,
     templates,
 )
-from workbench.design.loopshape import ShapeParams
+from workbench.design.loopshape_objective import INFEASIBLE, LoopProblem, evaluate
+from workbench.design.loopshape_structure import decode, shape_polys
 from workbench.design.paper import paper_family, paper_g, paper_spec
 
 
@@ -92,27 +93,37 @@ def test_feedback_cost_is_the_rms_gain_of_the_discrete_loop():
 def test_unknown_structure_lists_valid_ones():
     with pytest.raises(SpecError) as exc:
         loopshape(design_bounds(), paper_family(), paper_spec(), structure="pidd")
-    for name in STRUCTURES:
+    for name in CONTROLLER_STRUCTURES:
         assert name in str(exc.value)
 
 
-def test_fast_batch_evaluation_matches_the_sequential_objective():
-    # the vectorised evaluation of method="fast" on the exact cost grid = _Problem.evaluate
-    mod = importlib.import_module("workbench.design.loopshape")
+def test_one_evaluator_a_batch_row_equals_the_batch_of_one():
+    # the objective of a shape does not depend on the batch it is evaluated in (to the last bit),
+    # and the coarse cost grid of method="fast" agrees on feasibility and gain
     fam, spec = paper_family(), paper_spec()
-    prob = mod._Problem(design_bounds(), fam, spec, STRUCTURES["paper"], 0.3, 0.0)
+    prob = LoopProblem(design_bounds(), fam, spec.ts_s, CONTROLLER_STRUCTURES["paper"], 0.3, 3.3)
     rng = np.random.default_rng(7)
     X = prob.lo + (prob.hi - prob.lo) * rng.random((300, len(prob.lo)))
-    f, k = mod._evaluate_batch_fast(prob, X, mod._pair_table(prob.arr), prob.cost.nu, prob.cost.p_d)
+    f, k = evaluate(prob, X)
+    assert prob.n_evals == 300
+    coarse = FeedbackCost(fam, spec.ts_s, n_theta=128)
+    f_c, k_c = evaluate(prob, X, coarse)
     n_feasible = 0
-    for x, fi, ki in zip(X, f, k, strict=True):
-        fs, ks = prob.evaluate(x)
-        assert (fs < 1e3) == (fi < 1e3)
-        if ks is not None:
+    for x, fi, ki, fci, kci in zip(X, f, k, f_c, k_c, strict=True):
+        fs, ks = evaluate(prob, x)
+        assert fs[0] == fi and (np.isnan(ks[0]) and np.isnan(ki) or ks[0] == ki)
+        assert (fi < INFEASIBLE) == np.isfinite(ki) == (fci < INFEASIBLE)
+        if np.isfinite(ki):
             n_feasible += 1
-            assert ki == pytest.approx(ks, abs=1e-9)
-            assert fi == pytest.approx(fs, rel=1e-9)
+            assert kci == ki
+            num, den = shape_polys(prob.st, decode(prob.st, np.clip(x, prob.lo, prob.hi)))
+            assert fi == FeedbackCost(fam, spec.ts_s)(num * 10 ** (ki / 20), den)[0]
+            assert fci == pytest.approx(fi, rel=0.05)
     assert 0 < n_feasible < len(X)
+    # a shape whose lowest admissible gain is unstable takes a higher gap: the same gain as
+    # trying the gaps one by one, never a lower one
+    f12, k12 = evaluate(prob, X, max_gaps=1)
+    assert np.all(np.isnan(k12) | (k12 == k)) and np.sum(np.isfinite(k12)) <= n_feasible
 
 
 def test_fast_method_is_deterministic_meets_the_bounds_and_passes_check():

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.design.errors import SpecError
+from workbench.design.family import PlantFamily, is_parametric
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +85,7 @@ def _support(ph: np.ndarray, mag: np.ndarray, dirs: np.ndarray) -> np.ndarray:
                   axis=1)
 
 
-def templates(family, omegas_rad_s, *, n_edge: int = 420, n_interior: int = 200, tol_db: float = 0.05,
+def templates(family: PlantFamily, omegas_rad_s: np.ndarray | list[float] | tuple[float, ...], *, n_edge: int = 420, n_interior: int = 200, tol_db: float = 0.05,
               max_refine: int = 2, rng: np.random.Generator | None = None) -> Templates:
     """Templates of ``family`` at ``omegas_rad_s`` (rad/s) with a convergence check.
 
@@ -114,7 +115,7 @@ def templates(family, omegas_rad_s, *, n_edge: int = 420, n_interior: int = 200,
     pts, resp = sample(n_edge)
     change = np.zeros(len(w))
     n_e = n_edge
-    if hasattr(family, "param_ranges"):  # a measured family has nothing to refine
+    if is_parametric(family):  # a measured family has nothing to refine
         for _ in range(max_refine):
             pts_f, resp_f = sample(2 * n_e)
             s_c = _support(*_nichols(resp, p0), dirs)

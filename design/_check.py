@@ -21,6 +21,8 @@ from scipy import signal
 
 from workbench.design import timeresp
 from workbench.design.errors import SpecError
+from workbench.design.family import PlantFamily
+from workbench.design.spec import Spec, Tracking
 
 log = logging.getLogger(__name__)
 
@@ -98,16 +100,35 @@ def _db(x: np.ndarray) -> np.ndarray:
         return 20 * np.log10(np.abs(x))
 
 
-def _params_at(samples: dict, j: int) -> dict:
+def _params_at(samples: dict[str, np.ndarray], j: int | np.integer | None) -> dict[str, float]:
+    if j is None:
+        return {}
     return {k: float(v[j]) for k, v in samples.items()}
 
 
-def closed_loop_poles_max_real(num_g, den_g, num_p: np.ndarray, den_p: np.ndarray) -> np.ndarray:
-    """Largest real part of the closed-loop poles for each plant (rows of num_p / den_p)."""
-    out = np.empty(num_p.shape[0])
-    for i in range(num_p.shape[0]):
-        char = np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i]))
-        char = np.trim_zeros(char, "f")
+def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.ndarray,
+                               den_p: np.ndarray) -> np.ndarray:
+    """Largest real part of the closed-loop poles for each plant (rows of num_p / den_p).
+
+    The characteristic polynomials den_g den_p + num_g num_p of all plants at once; their roots
+    as the eigenvalues of the companion matrices in one batched call (what ``np.roots`` does
+    per polynomial, so the same numbers), the rare rows with a leading or trailing zero
+    coefficient through ``np.roots`` itself."""
+    m = num_p.shape[0]
+    out = np.full(m, -np.inf)
+    if m == 0:
+        return out
+    chars = np.array([np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i])) for i in range(m)])
+    regular = (chars[:, 0] != 0) & (chars[:, -1] != 0) & np.all(np.isfinite(chars), axis=1)
+    if chars.shape[1] > 1 and np.any(regular):
+        c = chars[regular]
+        n = c.shape[1] - 1
+        comp = np.zeros((len(c), n, n))
+        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+        comp[:, 0, :] = -c[:, 1:] / c[:, :1]
+        out[regular] = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
+    for i in np.nonzero(~regular)[0]:
+        char = np.trim_zeros(chars[i], "f")
         out[i] = np.max(np.real(np.roots(char))) if len(char) > 1 else -np.inf
     return out
 
@@ -122,10 +143,50 @@ def _upper_row(name, value_db, limit_db, w, samples, unit="dB") -> CheckRow:
                     omega_rad_s=float(w[i]), params=_params_at(samples, j))
 
 
-def check(family, G: control.TransferFunction, F: control.TransferFunction | None, spec, *,
+@dataclass(frozen=True)
+class CheckGrid:
+    """The family on the dense check grid, computed once and reused by every :func:`check` of
+    the same family and spec (loop-shaping rounds, the prefilter's verification, the paper's
+    controller): frequencies ``omega_rad_s`` (n_omega,), the plant ``samples``, their responses
+    ``response`` (n_omega, n_plants) and, with transfer functions, their coefficients."""
+
+    omega_rad_s: np.ndarray
+    omega_range_rad_s: tuple[float, float]
+    samples: dict[str, np.ndarray]
+    response: np.ndarray
+    polys: tuple[np.ndarray, np.ndarray] | None
+    corner_mask: np.ndarray
+    key: tuple[object, ...] = field(repr=False)
+
+    @classmethod
+    def of(cls, family: PlantFamily, spec: Spec, *, n_omega: int = 600,
+           omega_range_rad_s: tuple[float, float] | None = None, n_edge: int = 30, n_interior: int = 100,
+           rng: np.random.Generator | None = None) -> CheckGrid:
+        """The grid :func:`check` uses with these arguments (see there)."""
+        if n_omega < 50:
+            raise SpecError("n_omega", n_omega, "an integer >= 50 (>= 500 recommended)")
+        w_design = np.asarray(spec.omegas_rad_s)
+        if omega_range_rad_s is not None:
+            lo, hi = omega_range_rad_s
+        else:  # a decade around the design frequencies; a measured family stays on its grid
+            r_lo, r_hi = family.response_range_rad_s()
+            lo, hi = max(w_design.min() / 10, r_lo), min(w_design.max() * 10, r_hi)
+        w = np.geomspace(lo, hi, n_omega)
+        samples = family.samples(n_edge=n_edge, n_interior=n_interior,
+                                 rng=np.random.default_rng(1) if rng is None else rng)
+        P = family.response(w, samples)
+        polys = family.polys(samples) if family.has_tf else None
+        for arr in (w, P, *(polys or ())):
+            arr.setflags(write=False)
+        key = (id(family), spec.omegas_rad_s, n_omega, omega_range_rad_s, n_edge, n_interior)
+        return cls(w, (float(lo), float(hi)), samples, P, polys, family.corner_mask(samples), key)
+
+
+def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferFunction | None, spec: Spec, *,
           n_omega: int = 600, omega_range_rad_s: tuple[float, float] | None = None, n_edge: int = 30,
           n_interior: int = 100, n_step_plants: int = 60, step_tol: float = 0.01, tol_db: float = 0.0,
-          t_end_s: float | None = None, n_t: int = 1500, rng: np.random.Generator | None = None) -> CheckReport:
+          t_end_s: float | None = None, n_t: int = 1500, rng: np.random.Generator | None = None,
+          grid: CheckGrid | None = None) -> CheckReport:
     """Verify controller ``G`` (duty per N) and prefilter ``F`` (unit-free, or None) over ``family``.
 
     Frequencies: ``n_omega`` log-spaced points over ``omega_range_rad_s`` (default: a decade
@@ -135,19 +196,22 @@ def check(family, G: control.TransferFunction, F: control.TransferFunction | Non
     settling time and the spec settling time) must lie within the Tl/Tu step envelope widened by
     ``step_tol`` (fraction of the step). With ``F`` None, tracking is checked in its
     prefilter-free form (max |T| - min |T| over the family <= |Tu| - |Tl| dB). ``tol_db``
-    relaxes every frequency-domain limit by that many dB.
+    relaxes every frequency-domain limit by that many dB. ``grid``: the family on the grid,
+    precomputed by :meth:`CheckGrid.of` with the same arguments (then ``n_omega``,
+    ``omega_range_rad_s``, ``n_edge``, ``n_interior`` and ``rng`` are taken from it).
     """
-    if n_omega < 50:
-        raise SpecError("n_omega", n_omega, "an integer >= 50 (>= 500 recommended)")
+    if grid is None:
+        grid = CheckGrid.of(family, spec, n_omega=n_omega, omega_range_rad_s=omega_range_rad_s,
+                            n_edge=n_edge, n_interior=n_interior, rng=rng)
+    elif grid.key[:2] != (id(family), spec.omegas_rad_s):
+        raise SpecError("grid", "a grid of another family or spec", "CheckGrid.of(family, spec)")
     w_design = np.asarray(spec.omegas_rad_s)
-    lo, hi = omega_range_rad_s if omega_range_rad_s is not None else (w_design.min() / 10, w_design.max() * 10)
-    if omega_range_rad_s is None and hasattr(family, "omega_rad_s"):  # measured family: stay on its grid
-        lo, hi = max(lo, family.omega_rad_s[0]), min(hi, family.omega_rad_s[-1])
-    w = np.geomspace(lo, hi, n_omega)
-    samples = family.samples(n_edge=n_edge, n_interior=n_interior,
-                             rng=np.random.default_rng(1) if rng is None else rng)
+    w = grid.omega_rad_s
+    n_omega = len(w)
+    lo, hi = grid.omega_range_rad_s
+    samples = grid.samples
     n = len(next(iter(samples.values())))
-    P = family.response(w, samples)
+    P = grid.response
     Gw = _freq(G, w)
     L = Gw[:, None] * P
     S = 1.0 / (1.0 + L)
@@ -192,7 +256,7 @@ def check(family, G: control.TransferFunction, F: control.TransferFunction | Non
             m_up = (tu_db + tol_db)[:, None] - ftdb
             m_lo = ftdb - (tl_db - tol_db)[:, None]
             marg = np.where(band[:, None], np.minimum(m_up, m_lo), np.inf)
-            i, j = np.unravel_index(np.argmin(marg), marg.shape)
+            i, j = (int(v) for v in np.unravel_index(np.argmin(marg), marg.shape))
             upper = m_up[i, j] <= m_lo[i, j]
             rows.append(CheckRow("tracking", bool(marg[i, j] >= 0), float(ftdb[i, j]),
                                  float(tu_db[i] if upper else tl_db[i]), float(marg[i, j]), "dB",
@@ -205,11 +269,12 @@ def check(family, G: control.TransferFunction, F: control.TransferFunction | Non
     # closed-loop stability of every sample
     if family.has_tf:
         num_g, den_g = tf_coeffs(G)
-        num_p, den_p = family.polys(samples)
+        assert grid.polys is not None
+        num_p, den_p = grid.polys
         re = closed_loop_poles_max_real(num_g, den_g, num_p, den_p)
-        j = int(np.argmax(re))
-        rows.append(CheckRow("closed_loop_stability", bool(re[j] < -1e-9), float(re[j]), 0.0, float(-re[j]),
-                             "1/s", params=_params_at(samples, j),
+        j_re = int(np.argmax(re))
+        rows.append(CheckRow("closed_loop_stability", bool(re[j_re] < -1e-9), float(re[j_re]), 0.0,
+                             float(-re[j_re]), "1/s", params=_params_at(samples, j_re),
                              note=f"{int(np.sum(re >= -1e-9))} of {n} sampled plants unstable"))
     else:
         re = np.full(n, np.nan)
@@ -217,7 +282,7 @@ def check(family, G: control.TransferFunction, F: control.TransferFunction | Non
                              checked=False, note="family has no transfer functions: poles not checked"))
     # step responses of F T over the family
     if tr is not None and F is not None and family.has_tf:
-        rows.extend(_step_rows(family, G, F, tr, samples, re, n_step_plants, step_tol, t_end_s, n_t, curves))
+        rows.extend(_step_rows(grid, G, F, tr, re, n_step_plants, step_tol, t_end_s, n_t, curves))
     checked = [r for r in rows if r.checked]
     report = CheckReport(passed=all(r.passed for r in checked), rows=tuple(rows), n_plants=n, n_omega=n_omega,
                          omega_range_rad_s=(float(lo), float(hi)), per_frequency=pd.DataFrame(freq_cols),
@@ -231,33 +296,34 @@ def step_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray
     return y
 
 
-def _step_rows(family, G, F, tr, samples, re, n_step_plants, step_tol, t_end_s, n_t, curves) -> list[CheckRow]:
-    n = len(re)
-    n_corner = 2 ** len(family.param_names)
+def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.TransferFunction, tr: Tracking,
+               re: np.ndarray, n_step_plants: int, step_tol: float, t_end_s: float | None, n_t: int,
+               curves: dict[str, np.ndarray]) -> list[CheckRow]:
+    samples = grid.samples
+    n_corner = 2 ** len(samples)
     # the corners come first in the edge sampling only after np.unique; pick them explicitly
-    names = family.param_names
-    is_corner = np.ones(n, dtype=bool)
-    for k in names:
-        lo_k, hi_k = family.param_ranges[k]
-        is_corner &= np.isclose(samples[k], lo_k) | np.isclose(samples[k], hi_k)
+    is_corner = grid.corner_mask
     order = np.concatenate([np.nonzero(is_corner)[0][:n_corner], np.nonzero(~is_corner)[0]])
     if n_step_plants < len(order):
         rest = order[n_corner:]
         pick = rest[np.linspace(0, len(rest) - 1, max(0, n_step_plants - n_corner)).astype(int)]
         order = np.concatenate([order[:n_corner], pick])
     order = order[re[order] < -1e-9]
+    tu_num, tu_den, tl_num, tl_den = tr.models()
     tl_s = timeresp.settling_time(np.linspace(0, 100, 20001),
-                                  step_response(tr.tl_num, tr.tl_den, np.linspace(0, 100, 20001)), 0, 1)
+                                  step_response(tl_num, tl_den, np.linspace(0, 100, 20001)), 0, 1)
     t_end = t_end_s if t_end_s is not None else 3 * max(tl_s, tr.settling_time_s or 0.0)
     t = np.linspace(0, t_end, n_t)
-    y_l = step_response(tr.tl_num, tr.tl_den, t)
-    y_u = step_response(tr.tu_num, tr.tu_den, t)
+    y_l = step_response(tl_num, tl_den, t)
+    y_u = step_response(tu_num, tu_den, t)
     num_g, den_g = tf_coeffs(G)
     num_f, den_f = tf_coeffs(F)
-    num_p, den_p = family.polys(samples)
-    ys = []
-    worst = {"envelope": (-np.inf, None, None), "overshoot": (-np.inf, None, None),
-             "settling": (-np.inf, None, None), "sse": (-np.inf, None, None)}
+    assert grid.polys is not None
+    num_p, den_p = grid.polys
+    ys: list[np.ndarray] = []
+    worst: dict[str, tuple[float, int | None, float | None]] = {
+        "envelope": (-np.inf, None, None), "overshoot": (-np.inf, None, None),
+        "settling": (-np.inf, None, None), "sse": (-np.inf, None, None)}
     for j in order:
         num = np.polymul(num_f, np.polymul(num_g, num_p[j]))
         den = np.polymul(den_f, np.polyadd(np.polymul(den_g, den_p[j]), np.polymul(num_g, num_p[j])))
@@ -268,13 +334,14 @@ def _step_rows(family, G, F, tr, samples, re, n_step_plants, step_tol, t_end_s, 
         for key, val, tt in (("envelope", exc, t_w), ("overshoot", m.overshoot, None),
                              ("settling", m.settling_time_s, None), ("sse", m.steady_state_error, None)):
             if val > worst[key][0]:
-                worst[key] = (val, j, tt)
+                worst[key] = (val, int(j), tt)
     rows = []
     if not ys:
         return [CheckRow("step_envelope", False, float("nan"), step_tol, float("nan"), "fraction",
                          note="no stable plant to simulate")]
-    ys = np.array(ys)
-    curves.update(step_t_s=t, step_y_min=ys.min(axis=0), step_y_max=ys.max(axis=0), step_tl=y_l, step_tu=y_u)
+    y_all = np.array(ys)
+    curves.update(step_t_s=t, step_y_min=y_all.min(axis=0), step_y_max=y_all.max(axis=0), step_tl=y_l,
+                  step_tu=y_u)
     v, j, tt = worst["envelope"]
     rows.append(CheckRow("step_envelope", bool(v <= step_tol), float(v), float(step_tol), float(step_tol - v),
                          "fraction", t_s=tt, params=_params_at(samples, j),

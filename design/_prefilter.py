@@ -24,7 +24,7 @@ from scipy import optimize, signal
 from scipy.stats import qmc
 
 from workbench.design import timeresp
-from workbench.design.check import CheckReport, check, step_response, tf_coeffs
+from workbench.design._check import CheckReport, check, step_response, tf_coeffs
 from workbench.design.errors import DesignError, SpecError
 
 log = logging.getLogger(__name__)
@@ -92,27 +92,22 @@ def prefilter(family, G: control.TransferFunction, spec, *, n_real_zeros: int = 
     hi_db = 20 * np.log10(tr.tu_mag(w)) - tdb.max(axis=1) - band_margin_db
     lo_db = 20 * np.log10(tr.tl_mag(w)) - tdb.min(axis=1) + band_margin_db
     # time domain: step responses of T for a subset of plants (corners first)
+    tu_num, tu_den, tl_num, tl_den = tr.models()
     tl_ts = timeresp.settling_time(np.linspace(0, 100, 20001),
-                                   step_response(tr.tl_num, tr.tl_den, np.linspace(0, 100, 20001)), 0, 1)
+                                   step_response(tl_num, tl_den, np.linspace(0, 100, 20001)), 0, 1)
     t_end = 3 * max(tl_ts, tr.settling_time_s or 0.0)
     t = np.linspace(0, t_end, n_t)
     dt = t[1] - t[0]
-    y_l = step_response(tr.tl_num, tr.tl_den, t)
-    y_u = step_response(tr.tu_num, tr.tu_den, t)
+    y_l = step_response(tl_num, tl_den, t)
+    y_u = step_response(tu_num, tu_den, t)
     n = len(next(iter(samples.values())))
-    corner = np.ones(n, dtype=bool)
-    for k in family.param_names:
-        lo_k, hi_k = family.param_ranges[k] if hasattr(family, "param_ranges") else (None, None)
-        corner &= np.isclose(samples[k], lo_k) | np.isclose(samples[k], hi_k)
+    corner = family.corner_mask(samples)
     idx = np.concatenate([np.nonzero(corner)[0], np.nonzero(~corner)[0][::max(1, n // n_time_plants)]])
     idx = idx[:n_time_plants]
     num_p, den_p = family.polys(samples)
-    ty = []
-    for j in idx:
-        num = np.polymul(num_g, num_p[j])
-        den = np.polyadd(np.polymul(den_g, den_p[j]), num)
-        ty.append(step_response(num, den, t))
-    ty = np.array(ty)
+    ty = np.array([step_response(np.polymul(num_g, num_p[j]),
+                                 np.polyadd(np.polymul(den_g, den_p[j]), np.polymul(num_g, num_p[j])), t)
+                   for j in idx])
     # "impulse" of T steps: filter the step of T through F <=> step of F T
     n_z, n_p, n_c = n_real_zeros, n_real_poles, n_complex_poles
     lo_f, hi_f = math.log10(w_design.min()), math.log10(w_max) + 0.5

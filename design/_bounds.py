@@ -42,8 +42,8 @@ import numba
 import numpy as np
 import pandas as pd
 
+from workbench.design._templates import Templates
 from workbench.design.errors import DesignInfeasibleError, SpecError
-from workbench.design.templates import Templates
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,232 @@
+"""The objective of the automatic loop shaping: one batched evaluator of controller shapes.
+
+For fixed zeros and poles (the *shape*, :mod:`workbench.design.loopshape_structure`) the phase
+of the nominal loop L0 = G P0 at each bound frequency does not depend on the gain k, so the
+admissible gains are exactly the complement of the bound intervals shifted by the shape's
+magnitude: the union over frequencies is sorted, and the lowest admissible gap whose gain (its
+lower edge plus ``margin_db``, or its middle if narrower than twice that) gives a stable nominal
+closed loop (and, with a decay-rate intent, the box corners too) is taken -- the cost grows
+with k. The objective is then the cost of feedback (:class:`FeedbackCost`) of that controller.
+
+A shape with no such gain is infeasible and scores ``INFEASIBLE`` (1e3) plus its least total
+violation (dB summed over the forbidden intervals) over up to 64 candidate gains: evenly picked
+among the distinct edges of its intervals, clipped to +-400 dB.
+
+:func:`evaluate` takes a batch of shapes (B, d); a single shape is a batch of one, and a row
+gives the same objective to the last bit in any batch (the coefficients are built row by row
+and every vectorised step is elementwise).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from workbench.design._bounds import Bounds
+from workbench.design._check import tf_coeffs
+from workbench.design.family import PlantFamily, is_parametric
+from workbench.design.loopshape_structure import ControllerStructure, batch_shape_polys, shape_box
+
+#: Objective offset of an infeasible shape (plus its least violation in dB).
+INFEASIBLE = 1e3
+#: Gain (dB) taken when no bound forbids any loop gain at all.
+_FREE_GAIN_DB = -60.0
+
+
+def horner(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise ``np.polyval``: polynomials (B, m), highest power first, at points s (n,) -> (B, n)."""
+    y = np.zeros((coeffs.shape[0], len(s)), dtype=complex)
+    for i in range(coeffs.shape[1]):
+        y = y * s + coeffs[:, i:i + 1]
+    return y
+
+
+class FeedbackCost:
+    """Cost of feedback of a controller on the nominal loop, discretised at ``ts_s``.
+
+    The RMS gain from white sensor noise to duty of the controller discretised by Tustin on the
+    ZOH-discretised nominal plant, sqrt(mean over theta in (0, pi) of |G_d S_d|^2) on ``n_theta``
+    midpoints (duty per N); ``hf_gain`` = |G_d(z = -1)| (duty per N)."""
+
+    def __init__(self, family: PlantFamily, ts_s: float, n_theta: int = 512) -> None:
+        import control
+
+        self.ts_s = ts_s
+        theta = (np.arange(n_theta) + 0.5) * math.pi / n_theta
+        self.nu = (2.0 / ts_s) * np.tan(theta / 2)  # Tustin: G_d(e^{j theta}) = G(j nu)
+        z = np.exp(1j * theta)
+        if family.has_tf:
+            pd_ = control.sample_system(family.nominal_tf(), ts_s, method="zoh")
+            num, den = tf_coeffs(pd_)
+            self.p_d = np.polyval(num, z) / np.polyval(den, z)
+        else:  # measured responses: the continuous response, clipped to the measured grid
+            lo, hi = family.response_range_rad_s()
+            self.p_d = family.nominal_response(np.clip(theta / ts_s, lo, hi))
+
+    def batch(self, num: np.ndarray, den: np.ndarray) -> np.ndarray:
+        """Costs (B,) of controllers num (B, m) / den (B, n), duty per N."""
+        g = horner(num, 1j * self.nu) / horner(den, 1j * self.nu)
+        h = g / (1.0 + g * self.p_d)
+        return np.sqrt(np.mean(np.abs(h) ** 2, axis=1))
+
+    def __call__(self, num: np.ndarray, den: np.ndarray) -> tuple[float, float]:
+        """(cost, hf_gain) of one controller num / den (1-D coefficient arrays)."""
+        num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+        hf = abs(num[0] / den[0]) if len(num) == len(den) else 0.0
+        return float(self.batch(num[None, :], den[None, :])[0]), float(hf)
+
+
+class LoopProblem:
+    """What the search evaluates, precomputed once per bound set: the bound table read at the
+    nominal loop's phase, the shape box, the decay plants and the exact cost of feedback."""
+
+    def __init__(self, bnd: Bounds, family: PlantFamily, ts_s: float, structure: ControllerStructure,
+                 margin_db: float, min_decay_rate_1_s: float = 0.0) -> None:
+        self.b = bnd
+        self.family = family
+        self.sigma = float(min_decay_rate_1_s)
+        self.st = structure
+        self.margin_db = margin_db
+        self.w = np.asarray(bnd.omegas_rad_s)
+        self.p0 = np.asarray(bnd.nominal_response)
+        self.cost = FeedbackCost(family, ts_s)
+        self.has_tf = family.has_tf
+        self.decay_plants: list[tuple[np.ndarray, np.ndarray]] = []
+        if family.has_tf:
+            n0, d0 = family.polys({k: np.array([v]) for k, v in family.nominal_params.items()})
+            self.decay_plants = [(np.trim_zeros(n0[0], "f"), np.trim_zeros(d0[0], "f"))]
+            if self.sigma > 0 and is_parametric(family):
+                nc, dc = family.polys(family.corners())
+                self.decay_plants += [(np.trim_zeros(a, "f"), np.trim_zeros(b, "f"))
+                                      for a, b in zip(nc, dc, strict=True)]
+        self.lo, self.hi = shape_box(structure, float(self.w.min()), float(self.w.max()))
+        self.n_evals = 0
+        ph = bnd.phases_deg
+        self.ph0, self.dph = ph[0], ph[1] - ph[0]
+        self.arr = bnd.intervals["combined"]
+        self.idx = np.arange(len(self.w))
+        self.table = pair_table(self.arr)
+
+
+def pair_table(arr: np.ndarray) -> np.ndarray:
+    """The bound intervals of phase cells j and j + 1 together (what the gain test reads at cell
+    j), without the slots that are empty in every cell: (n_omega, n_phase - 1, K', 2)."""
+    used = np.nonzero(np.any(~np.isnan(arr[..., 0]), axis=(0, 1)))[0]
+    if not len(used):
+        used = np.array([0])
+    return np.concatenate([arr[:, :-1, used], arr[:, 1:, used]], axis=2)
+
+
+def _gain_gaps(iv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The forbidden loop-gain intervals ``iv`` (B, n, 2; NaN rows unused), sorted by their lower
+    edge, and the admissible gaps between them: gap after position i is (reach[i], nxt[i]) with
+    reach the running maximum of the upper edges; the last gap is (reach, inf).
+    Returns (lo, hi, reach, nxt, gap) with ``gap`` the mask of real gaps (wider than 1e-3 dB)."""
+    B = iv.shape[0]
+    lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
+    hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])
+    order = np.argsort(lo, axis=1, kind="stable")
+    lo = np.take_along_axis(lo, order, axis=1)
+    hi = np.take_along_axis(hi, order, axis=1)
+    reach = np.maximum.accumulate(hi, axis=1)
+    nxt = np.concatenate([lo[:, 1:], np.full((B, 1), np.inf)], axis=1)
+    gap = (nxt > reach) & np.isfinite(reach) & (nxt - reach > 1e-3)
+    return lo, hi, reach, nxt, gap
+
+
+def stable(prob: LoopProblem, num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """Closed loops of controllers num (B, m) / den (B, n) with every decay plant (the nominal,
+    and the box corners with a decay-rate intent) have their poles in Re s < -sigma: mask (B,).
+    A family without transfer functions passes (nothing to test)."""
+    B = num.shape[0]
+    if not prob.has_tf:
+        return np.ones(B, dtype=bool)
+    sigma = max(prob.sigma, 1e-9)
+    chars = []
+    for b in range(B):   # np.convolve per row: the same coefficients as for one controller
+        for n_p, d_p in prob.decay_plants:
+            dd = np.convolve(den[b], d_p)
+            nn = np.convolve(num[b], n_p)
+            dd[len(dd) - len(nn):] += nn
+            chars.append(dd)
+    if len({len(c) for c in chars}) != 1:
+        n_dp = len(prob.decay_plants)
+        return np.array([all(np.max(np.real(np.roots(c))) < -sigma for c in chars[b * n_dp:(b + 1) * n_dp])
+                         for b in range(B)], dtype=bool)
+    c = np.array(chars)
+    c = c[:, 1:] / c[:, :1]
+    d = c.shape[1]
+    comp = np.zeros((len(chars), d, d))
+    comp[:, 0, :] = -c
+    comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+    re = np.max(np.real(np.linalg.eigvals(comp)), axis=1).reshape(B, len(prob.decay_plants))
+    return np.all(re < -sigma, axis=1)
+
+
+def _gain_factor(k_db: np.ndarray) -> np.ndarray:
+    # scalar powers: numpy's vectorised power can differ from the scalar one in the last bit
+    return np.array([10 ** (k / 20) for k in k_db])
+
+
+def _least_violation(lo: np.ndarray, hi: np.ndarray, n_valid: int) -> float:
+    """Least total violation (dB) over candidate gains of one shape's sorted intervals."""
+    iv = np.stack([lo[:n_valid], hi[:n_valid]], axis=1)
+    edges = np.unique(np.clip(iv[np.isfinite(iv)], -400, 400))
+    cand = edges[np.linspace(0, len(edges) - 1, min(64, len(edges))).astype(int)]
+    lo_c = np.clip(iv[:, 0], -400, 400)
+    hi_c = np.clip(iv[:, 1], -400, 400)
+    depth = np.minimum(cand[:, None] - lo_c[None, :], hi_c[None, :] - cand[:, None])
+    return float(np.sum(np.clip(depth, 0, None), axis=1).min())
+
+
+def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
+             max_gaps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Objective and gain (dB, NaN where infeasible) of each shape in X (B, d), clipped to the box.
+
+    ``cost``: the cost of feedback to score with (default the problem's exact one; a coarser
+    grid for a quick screen); ``max_gaps``: try at most that many admissible gaps per shape
+    (default all of them; a shape with no stable gain among them scores as infeasible)."""
+    cost = prob.cost if cost is None else cost
+    X = np.clip(np.atleast_2d(np.asarray(X, dtype=float)), prob.lo, prob.hi)
+    B = X.shape[0]
+    prob.n_evals += B
+    num, den = batch_shape_polys(prob.st, X)
+    s = 1j * prob.w
+    c = horner(num, s) / horner(den, s) * prob.p0
+    phase = np.degrees(np.angle(c))
+    phase = np.where(phase >= 0, phase - 360.0, phase)
+    mag = 20 * np.log10(np.abs(c))
+    tab = prob.table
+    j = np.clip(np.floor((phase - prob.ph0) / prob.dph).astype(int), 0, tab.shape[1] - 1)
+    iv = (tab[prob.idx[None, :], j] - mag[:, :, None, None]).reshape(B, -1, 2)
+    n_valid = np.sum(~np.isnan(iv[..., 0]), axis=1)
+    lo, hi, reach, nxt, gap = _gain_gaps(iv)
+    rank = np.cumsum(gap, axis=1) - 1
+    limit = np.inf if max_gaps is None else max_gaps
+    m = prob.margin_db
+    k_out = np.full(B, np.nan)
+    free = np.nonzero(n_valid == 0)[0]
+    k_out[free] = _FREE_GAIN_DB
+    todo = np.nonzero(gap.any(axis=1))[0]
+    # the lowest gap of every shape first, then all the other gaps of those still without a
+    # stable gain in one call, keeping the lowest stable one of each
+    for first in (True, False):
+        sel = gap[todo] & ((rank[todo] == 0) if first else ((rank[todo] >= 1) & (rank[todo] < limit)))
+        row, pos = np.nonzero(sel)
+        if not len(row):
+            break
+        cand = todo[row]
+        g_lo, g_hi = reach[cand, pos], nxt[cand, pos]
+        k_db = np.where(g_hi - g_lo <= 2 * m, 0.5 * (g_lo + g_hi), g_lo + m)
+        ok = stable(prob, num[cand] * _gain_factor(k_db)[:, None], den[cand])
+        hit, at = np.unique(cand[ok], return_index=True)   # row-major: the lowest stable gap
+        k_out[hit] = k_db[ok][at]
+        todo = todo[~np.isin(todo, hit)]
+    f = np.full(B, np.nan)
+    good = np.nonzero(np.isfinite(k_out))[0]
+    if len(good):
+        f[good] = cost.batch(num[good] * _gain_factor(k_out[good])[:, None], den[good])
+    for b in np.nonzero(np.isnan(f))[0]:
+        f[b] = INFEASIBLE + _least_violation(lo[b], hi[b], int(n_valid[b]))
+    return f, k_out
