@@ -566,19 +566,6 @@ def _tracking_grid(r_db: np.ndarray, delta_db: float) -> np.ndarray:
     return np.unique(np.concatenate(parts))
 
 
-def _merge_rows(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    if not intervals:
-        return []
-    intervals = sorted(intervals)
-    out = [list(intervals[0])]
-    for lo, hi in intervals[1:]:
-        if lo <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], hi)
-        else:
-            out.append([lo, hi])
-    return [(a, b) for a, b in out]
-
-
 @dataclass(frozen=True)
 class Bounds:
     """QFT bounds: forbidden dB intervals of the nominal loop per (spec, frequency, phase).

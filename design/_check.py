@@ -216,10 +216,11 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
     L = Gw[:, None] * P
     S = 1.0 / (1.0 + L)
     T = L * S
+    tdb = _db(T)   # |T| in dB over (frequency, plant), used by several rows
     rows: list[CheckRow] = []
     freq_cols: dict[str, np.ndarray] = {"omega_rad_s": w}
     if spec.robust_stability_m is not None:
-        v = _db(T)
+        v = tdb
         lim = np.full_like(v, 20 * math.log10(spec.robust_stability_m) + tol_db)
         rows.append(_upper_row("robust_stability", v, lim, w, samples))
         freq_cols["t_max_db"] = v.max(axis=1)
@@ -234,14 +235,13 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
         rows.append(_upper_row(name, v, lim, w, samples))
         freq_cols[f"{name}_max_db"] = v.max(axis=1)
         freq_cols[f"{name}_limit_db"] = lim[:, 0]
-    curves: dict = {"omega_rad_s": w, "t_db_max": _db(T).max(axis=1), "t_db_min": _db(T).min(axis=1)}
+    curves: dict = {"omega_rad_s": w, "t_db_max": tdb.max(axis=1), "t_db_min": tdb.min(axis=1)}
     tr = spec.tracking
     if tr is not None:
         tu_db, tl_db = _db(tr.tu_mag(w)), _db(tr.tl_mag(w))
         curves.update(tu_db=tu_db, tl_db=tl_db)
         w_max = tr.omega_max_rad_s if tr.omega_max_rad_s is not None else w_design.max()
         band = w <= w_max * (1 + 1e-12)
-        tdb = _db(T)
         if F is None:
             spread = tdb.max(axis=1) - tdb.min(axis=1)
             delta = tu_db - tl_db + tol_db

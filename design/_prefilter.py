@@ -24,8 +24,10 @@ from scipy import optimize, signal
 from scipy.stats import qmc
 
 from workbench.design import timeresp
-from workbench.design._check import CheckReport, check, step_response, tf_coeffs
+from workbench.design._check import CheckGrid, CheckReport, check, step_response, tf_coeffs
 from workbench.design.errors import DesignError, SpecError
+from workbench.design.family import PlantFamily
+from workbench.design.spec import Spec
 
 log = logging.getLogger(__name__)
 
@@ -62,15 +64,16 @@ def _build(x: np.ndarray, n_z: int, n_p: int, n_c: int):
     return num, den, rz, rp, cp
 
 
-def prefilter(family, G: control.TransferFunction, spec, *, n_real_zeros: int = 1, n_real_poles: int = 1,
+def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n_real_zeros: int = 1, n_real_poles: int = 1,
               n_complex_poles: int = 1, seed: int = 0, n_init: int = 256, n_starts: int = 3,
               maxfev: int = 800, n_omega: int = 300, n_time_plants: int = 40, n_t: int = 1500,
               time_weight: float = 1e4, band_margin_db: float = 0.1,
-              verify: bool = True) -> PrefilterResult:
+              verify: bool = True, grid: CheckGrid | None = None) -> PrefilterResult:
     """Design the prefilter for ``G`` over ``family`` (see the module docstring).
 
     ``band_margin_db`` keeps |F| that far inside the band (the dense check uses more plants);
-    ``time_weight`` weighs the step-response terms against the band violation.
+    ``time_weight`` weighs the step-response terms against the band violation. ``grid``: the
+    family on the check grid (:meth:`CheckGrid.of`) for the verification, if already computed.
     Raises :class:`SpecError` when the spec has no tracking part, :class:`DesignError` when the
     relative degree of F would be < 1.
     """
@@ -144,7 +147,7 @@ def prefilter(family, G: control.TransferFunction, spec, *, n_real_zeros: int = 
             best_x, best_f = np.clip(res.x, lo, hi), float(res.fun)
     num, den, rz, rp, cp = _build(best_x, n_z, n_p, n_c)
     F = control.tf(list(num), list(den))
-    report = check(family, G, F, spec) if verify else None
+    report = check(family, G, F, spec, grid=grid) if verify else None
     return PrefilterResult(F=F, real_zeros_rad_s=tuple(float(v) for v in rz), real_poles_rad_s=tuple(float(v) for v in rp),
                            complex_poles=tuple((float(a), float(b)) for a, b in cp), objective=float(best_f),
                            check=report, elapsed_s=time.perf_counter() - t0)

@@ -144,10 +144,16 @@ def stable(prob: LoopProblem, num: np.ndarray, den: np.ndarray) -> np.ndarray:
         return np.ones(B, dtype=bool)
     sigma = max(prob.sigma, 1e-9)
     chars = []
-    for b in range(B):   # np.convolve per row: the same coefficients as for one controller
-        for n_p, d_p in prob.decay_plants:
-            dd = np.convolve(den[b], d_p)
-            nn = np.convolve(num[b], n_p)
+    den_terms: dict[bytes, list[np.ndarray]] = {}   # den x d_p once per distinct denominator
+    num_terms = [num * n_p[0] if len(n_p) == 1 else None for n_p, _ in prob.decay_plants]
+    for b in range(B):   # the coefficients np.convolve gives for one controller, bit for bit
+        key = den[b].tobytes()
+        if key not in den_terms:
+            den_terms[key] = [np.convolve(den[b], d_p) for _, d_p in prob.decay_plants]
+        for i, (n_p, _) in enumerate(prob.decay_plants):
+            dd = den_terms[key][i].copy()
+            nt = num_terms[i]   # a one-coefficient numerator: the product is the convolution
+            nn = nt[b] if nt is not None else np.convolve(num[b], n_p)
             dd[len(dd) - len(nn):] += nn
             chars.append(dd)
     if len({len(c) for c in chars}) != 1:

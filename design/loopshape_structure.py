@@ -29,10 +29,6 @@ class ControllerStructure:
     n_real_poles: int = 0
     n_complex_poles: int = 0
 
-    @property
-    def n_shape(self) -> int:
-        return self.n_real_zeros + 2 * self.n_complex_zeros + self.n_real_poles + 2 * self.n_complex_poles
-
 
 CONTROLLER_STRUCTURES: dict[str, ControllerStructure] = {
     "pi": ControllerStructure("pi", 1, 1, 0, 0, 0),
