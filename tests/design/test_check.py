@@ -4,6 +4,7 @@ import functools
 import json
 
 import numpy as np
+import pytest
 
 from workbench.design import check
 from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
@@ -50,3 +51,31 @@ def test_worst_cases_reproduce_where_reported():
     per_f = rep.per_frequency
     assert len(per_f) == rep.n_omega
     assert np.isclose(per_f.t_max_db.max(), rep.row("robust_stability").value)
+
+
+def test_batched_closed_loop_poles_are_np_roots_per_plant():
+    from workbench.design._check import closed_loop_poles_max_real
+
+    rng = np.random.default_rng(3)
+    num_g, den_g = np.array([2.0, 3.0, 1.0]), np.array([1.0, 4.0, 2.0, 0.0])
+    num_p = rng.uniform(0.5, 3.0, (50, 1))
+    den_p = np.c_[rng.uniform(0.1, 2.0, (50, 2)), np.ones(50)]
+    den_p[7, 0] = 0.0   # a lower-order plant: leading zero, the np.roots path
+    got = closed_loop_poles_max_real(num_g, den_g, num_p, den_p)
+    for i in range(50):
+        char = np.trim_zeros(np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i])), "f")
+        assert got[i] == np.max(np.real(np.roots(char)))
+
+
+def test_a_precomputed_grid_gives_the_same_report():
+    from workbench.design import CheckGrid
+    from workbench.design.errors import SpecError
+
+    fam, spec = paper_family(), paper_spec()
+    grid = CheckGrid.of(fam, spec)
+    a = check(fam, paper_g(), None, spec, grid=grid)
+    b = check(fam, paper_g(), None, spec)
+    assert a.to_dict() == b.to_dict()
+    assert a.per_frequency.equals(b.per_frequency)
+    with pytest.raises(SpecError):
+        check(paper_family(), paper_g(), None, spec, grid=grid)   # another family object

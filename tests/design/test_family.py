@@ -88,3 +88,23 @@ def test_frf_family_interpolates():
     assert np.allclose(fam.nominal_response(w), ref[:, 1], rtol=1e-3)
     with pytest.raises(DesignError):
         fam.response(np.array([1000.0]), fam.samples())
+
+
+def test_both_kinds_follow_the_plant_family_protocol():
+    from workbench.design import is_frf, is_parametric
+
+    box = paper_family()
+    grid = np.geomspace(0.01, 100, 50)
+    frf = FrfFamily("measured", grid, np.array([1.0 / (1 + 1j * grid), 2.0 / (1 + 0.5j * grid)]))
+    assert is_parametric(box) and not is_frf(box) and box.kind == "parametric"
+    assert is_frf(frf) and not is_parametric(frf) and frf.kind == "frf"
+    assert box.response_range_rad_s() == (0.0, np.inf)
+    assert frf.response_range_rad_s() == (0.01, 100.0)
+    pts = box.samples(n_edge=5, n_interior=7)
+    mask = box.corner_mask(pts)
+    assert mask.sum() == 8 and not mask[-7:].any()   # the 2^3 corners, no interior point
+    corners = box.corners()
+    assert len(corners["k"]) == 8 and box.corner_mask(corners).all()
+    assert not frf.corner_mask(frf.samples()).any()
+    with pytest.raises(DesignError):
+        frf.nominal_tf()
