@@ -118,7 +118,9 @@ def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.n
     out = np.full(m, -np.inf)
     if m == 0:
         return out
-    chars = np.array([np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i])) for i in range(m)])
+    rows = [np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i])) for i in range(m)]
+    width = max(len(r) for r in rows)   # np.polyadd drops leading zeros: pad back (np.roots path)
+    chars = np.array([np.r_[np.zeros(width - len(r)), r] for r in rows])
     regular = (chars[:, 0] != 0) & (chars[:, -1] != 0) & np.all(np.isfinite(chars), axis=1)
     if chars.shape[1] > 1 and np.any(regular):
         c = chars[regular]
