@@ -215,13 +215,15 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     free = np.nonzero(n_valid == 0)[0]
     k_out[free] = _FREE_GAIN_DB
     todo = np.nonzero(gap.any(axis=1))[0]
-    # the lowest gap of every shape first, then all the other gaps of those still without a
-    # stable gain in one call, keeping the lowest stable one of each
-    for first in (True, False):
-        sel = gap[todo] & ((rank[todo] == 0) if first else ((rank[todo] >= 1) & (rank[todo] < limit)))
-        row, pos = np.nonzero(sel)
-        if not len(row):
-            break
+    # the gaps in increasing order, in rounds of ranks [0], [1], [2, 3], [4, 7], ... for the
+    # shapes still without a stable gain, keeping the lowest stable gap of each (a shape's
+    # first stable gap is found trying at most twice as many gaps as one by one)
+    first, width = 0, 1
+    while len(todo) and first < limit:
+        todo = todo[rank[todo, -1] >= first]   # shapes with gaps left to try
+        last = min(first + width, limit)
+        row, pos = np.nonzero(gap[todo] & (rank[todo] >= first) & (rank[todo] < last))
+        first, width = last, 2 * width
         cand = todo[row]
         g_lo, g_hi = reach[cand, pos], nxt[cand, pos]
         k_db = np.where(g_hi - g_lo <= 2 * m, 0.5 * (g_lo + g_hi), g_lo + m)
