@@ -80,9 +80,9 @@ def load_spec(ref: str):
 
 def structure_names() -> tuple[str, ...]:
     """The loop-shaping structures the design library offers."""
-    from workbench.design import STRUCTURES
+    from workbench.design import CONTROLLER_STRUCTURES
 
-    return tuple(STRUCTURES)
+    return tuple(CONTROLLER_STRUCTURES)
 
 
 def paper_controllers():
@@ -92,8 +92,7 @@ def paper_controllers():
 
 
 def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
-    from workbench.design import FeedbackCost
-    from workbench.design.check import tf_coeffs
+    from workbench.design import FeedbackCost, tf_coeffs
 
     num, den = tf_coeffs(G)
     return FeedbackCost(family, ts_s)(num, den)

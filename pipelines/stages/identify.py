@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 STAGE = "identify"
-STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
+MODEL_STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
 STAGE_DEF = Stage(STAGE, __name__)
 
 
@@ -192,7 +192,7 @@ def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_co
     """Identify an external record (CSV, .dat, .mat) through the same fitting code.
 
     With ``detrend`` the means of input and output are removed first (MATLAB's ``detrend(z, 0)``,
-    what users of ``procest`` do with such records). Every structure of :data:`STRUCTURES` is
+    what users of ``procest`` do with such records). Every structure of :data:`MODEL_STRUCTURES` is
     fitted and compared by AIC; the requested one is the headline model.
     """
     from workbench.pipelines.io.records import read_record
@@ -215,7 +215,7 @@ def _compute_import(path: Path, rec, ts_s: float, output_col, options: IdentifyO
     if detrend:
         u, y = u - u.mean(), y - y.mean()
     fits = []
-    for s in STRUCTURES:
+    for s in MODEL_STRUCTURES:
         try:
             fits.append(fit_p2(u, y, ts_s, structure=s, label=s))
         except Exception as exc:  # noqa: BLE001 - a structure that does not fit is reported, not fatal
@@ -234,6 +234,6 @@ def _compute_import(path: Path, rec, ts_s: float, output_col, options: IdentifyO
                f"{path.name}: measured against simulated ({head.structure})")
     art.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
                          "detrended": detrend,
-                         "failed_structures": sorted(set(STRUCTURES) - {m.structure for m in fits}),
+                         "failed_structures": sorted(set(MODEL_STRUCTURES) - {m.structure for m in fits}),
                          "report_tables": ["models"], "notes": list(head.warnings)})
     return art

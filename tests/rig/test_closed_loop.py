@@ -8,7 +8,8 @@ import control
 import numpy as np
 import pytest
 
-from workbench.design import QftController, controller_dict, discretise, filter_from_dict
+from workbench.design import QftController, controller_dict, filter_from_dict
+from workbench.design import discretise_filter as discretise
 from workbench.design.paper import paper_f, paper_g
 from workbench.design.pid import PidController
 from workbench.rig import RigParams, SimulatedRig

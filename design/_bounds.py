@@ -42,8 +42,8 @@ import numba
 import numpy as np
 import pandas as pd
 
+from workbench.design._templates import Templates
 from workbench.design.errors import DesignInfeasibleError, SpecError
-from workbench.design.templates import Templates
 
 log = logging.getLogger(__name__)
 
@@ -564,19 +564,6 @@ def _tracking_grid(r_db: np.ndarray, delta_db: float) -> np.ndarray:
     fine_lo, fine_hi = -r_db.max() - 40.0, -r_db.min() + 40.0
     parts = [np.arange(lo, fine_lo, 4.0), np.arange(fine_lo, fine_hi, FINE_STEP_DB), np.arange(fine_hi, hi + 4.0, 4.0)]
     return np.unique(np.concatenate(parts))
-
-
-def _merge_rows(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    if not intervals:
-        return []
-    intervals = sorted(intervals)
-    out = [list(intervals[0])]
-    for lo, hi in intervals[1:]:
-        if lo <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], hi)
-        else:
-            out.append([lo, hi])
-    return [(a, b) for a, b in out]
 
 
 @dataclass(frozen=True)
