@@ -209,7 +209,7 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     n_valid = np.sum(~np.isnan(iv[..., 0]), axis=1)
     lo, hi, reach, nxt, gap = _gain_gaps(iv)
     rank = np.cumsum(gap, axis=1) - 1
-    limit = np.inf if max_gaps is None else max_gaps
+    limit: float = math.inf if max_gaps is None else float(max_gaps)
     m = prob.margin_db
     k_out = np.full(B, np.nan)
     free = np.nonzero(n_valid == 0)[0]
@@ -218,7 +218,8 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     # the gaps in increasing order, in rounds of ranks [0], [1], [2, 3], [4, 7], ... for the
     # shapes still without a stable gain, keeping the lowest stable gap of each (a shape's
     # first stable gap is found trying at most twice as many gaps as one by one)
-    first, width = 0, 1
+    first: float = 0
+    width = 1
     while len(todo) and first < limit:
         todo = todo[rank[todo, -1] >= first]   # shapes with gaps left to try
         last = min(first + width, limit)
