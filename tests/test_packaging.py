@@ -56,3 +56,33 @@ def test_installed_console_script_runs(tmp_path):
     assert help_.returncode == 0
     for command in ("acquire", "identify", "design", "validate", "run", "ls"):
         assert command in help_.stdout, f"{command} missing from --help"
+
+
+def _all_modules() -> list[str]:
+    mods = []
+    for folder in FOLDERS:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            rel = path.relative_to(ROOT / folder).with_suffix("")
+            parts = [p for p in rel.parts if p != "__init__"]
+            if parts and parts[-1] == "__main__":
+                continue
+            mods.append(".".join(["workbench", folder, *parts]))
+    return mods
+
+
+def test_every_module_imports_on_its_own(tmp_path):
+    """No import cycles hidden by import order: each module in a fresh interpreter (in batches of
+    interpreters run concurrently, each importing exactly one module)."""
+    mods = _all_modules()
+    assert len(mods) > 60
+    procs = {}
+    failures = {}
+    for i in range(0, len(mods), 8):
+        batch = mods[i:i + 8]
+        procs = {m: subprocess.Popen([sys.executable, "-c", f"import {m}"], cwd=tmp_path, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True) for m in batch}
+        for m, p in procs.items():
+            _out, err = p.communicate(timeout=300)
+            if p.returncode != 0:
+                failures[m] = err.strip().splitlines()[-1] if err.strip() else f"exit {p.returncode}"
+    assert not failures, failures
