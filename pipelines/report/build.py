@@ -9,10 +9,14 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
 from workbench.pipelines.report.html import Section, render
+
+if TYPE_CHECKING:
+    from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +73,7 @@ def _table_section(stage: str, v) -> Section:
     return sec
 
 
-def report_html(store, ref: str) -> str:
+def report_html(store: Store, ref: str) -> str:
     vid = store.resolve(ref)
     lineage = store.lineage(vid)
     ids = list(dict.fromkeys([*reversed(list(lineage["id"])), vid])) if len(lineage) else [vid]

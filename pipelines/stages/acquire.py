@@ -14,6 +14,7 @@ import hashlib
 import logging
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from workbench.pipelines.stages.engine import (
 from workbench.pipelines.stages.provenance import environment
 from workbench.rig import RigParams
 from workbench.rig.base import Rig
+
+if TYPE_CHECKING:
+    from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
 
@@ -176,7 +180,7 @@ def excitation(plan: AcquirePlan, ts_s: float, duty_limits: tuple[float, float])
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def acquire_one(store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bool = False,
+def acquire_one(store: Store, plan: AcquirePlan, stiffness_n_per_m: float, *, force: bool = False,
                 progress_factory=None, accept_mismatch: bool = False) -> StageResult:
     """Run (or find in the cache) one PRBS experiment at one stiffness.
 
@@ -261,7 +265,7 @@ def _compute(plan: AcquirePlan, params: RigParams, key_params: dict, label: str,
     return art
 
 
-def acquire(store, plan: AcquirePlan, *, force: bool = False, progress_factory=None,
+def acquire(store: Store, plan: AcquirePlan, *, force: bool = False, progress_factory=None,
             accept_mismatch: bool = False) -> list[StageResult]:
     """All experiments of a plan, one version each (``accept_mismatch``: see :func:`open_rig`)."""
     return [acquire_one(store, plan, k, force=force, progress_factory=progress_factory,

@@ -13,18 +13,22 @@ import hashlib
 import logging
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from workbench.pipelines.config.campaign import DesignOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.figures.png import figure_png
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory
 
+if TYPE_CHECKING:
+    from workbench.datasets import Store
+
 log = logging.getLogger(__name__)
 
 STAGE = "design"
 
 
-def family_source(store, ref: str) -> tuple[str, list[str]]:
+def family_source(store: Store, ref: str) -> tuple[str, list[str]]:
     """``("paper", [])`` or ``(identify id, [id])``: which family ``ref`` names, checked without
     building it (the cache lookup must not pay for python-control)."""
     if ref == "paper":
@@ -38,7 +42,7 @@ def family_source(store, ref: str) -> tuple[str, list[str]]:
     return vid, [vid]
 
 
-def load_family(store, ref: str):
+def load_family(store: Store, ref: str):
     """(family, description dict, input ids) for ``paper`` or an identify version."""
     from workbench.design import p2_family
     from workbench.design.paper import paper_family
@@ -101,14 +105,14 @@ def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def design(store, family_ref: str, options: DesignOptions, *, force: bool = False) -> StageResult:
+def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool = False) -> StageResult:
     """Design G and F for the family; one store version with bounds, controller, analysis, figures."""
     source, inputs = family_source(store, family_ref)
     params = {"family": source, **spec_key(options.spec), "structure": options.structure, "seed": options.seed}
     return execute(store, STAGE_DEF, params, inputs, lambda: _compute(store, family_ref, options), force=force)
 
 
-def _compute(store, family_ref: str, options: DesignOptions) -> Artefacts:
+def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts:
     import pandas as pd
 
     from workbench.design import bounds, check, controller_dict, loopshape, prefilter, templates
@@ -204,7 +208,7 @@ def _notes(report, report_paper) -> list[str]:
     return notes
 
 
-def check_command(store, *, family: str, controller: str, spec: str, n_omega: int):
+def check_command(store: Store, *, family: str, controller: str, spec: str, n_omega: int):
     """``workbench design check``: any family with any controller (``paper`` for the published one)."""
     from workbench.design import check
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -20,6 +21,9 @@ from workbench.pipelines.figures.png import figure_png
 from workbench.pipelines.io.rigio import t_ns_of
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
 
+if TYPE_CHECKING:
+    from workbench.datasets import Store
+
 log = logging.getLogger(__name__)
 
 STAGE = "energy"
@@ -27,7 +31,7 @@ TESTS = ("step", "sine", "saw")
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def energy(store, *, tests: tuple[str, ...] = TESTS, noise: bool = False, derivative_filter_s: float | None = None,
+def energy(store: Store, *, tests: tuple[str, ...] = TESTS, noise: bool = False, derivative_filter_s: float | None = None,
            seed: int = 0, force: bool = False) -> StageResult:
     unknown = set(tests) - set(TESTS)
     if unknown or not tests:

@@ -23,7 +23,10 @@ import logging
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +124,7 @@ def require_memory(what: str, need_bytes: float, *, fraction: float = 0.5) -> No
                             "make it smaller")
 
 
-def execute(store: Any, stage: Stage, params: Mapping[str, Any], inputs: Sequence[str],
+def execute(store: Store, stage: Stage, params: Mapping[str, Any], inputs: Sequence[str],
             compute: Callable[[], Artefacts], *, force: bool = False, cacheable: bool = True,
             label: str = "") -> StageResult:
     """Find ``stage`` with ``params`` and ``inputs`` in the cache, or compute and publish it.

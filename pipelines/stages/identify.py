@@ -26,6 +26,8 @@ from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, exe
 if TYPE_CHECKING:
     import pandas as pd
 
+    from workbench.datasets import Store
+
 log = logging.getLogger(__name__)
 
 STAGE = "identify"
@@ -33,7 +35,7 @@ MODEL_STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def _experiment(store, ref: str):
+def _experiment(store: Store, ref: str):
     """(id, label, stiffness, u, y, ts_s, period_samples) of one acquisition version."""
     from workbench.ident import align_rig_convention
 
@@ -76,7 +78,7 @@ def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
+def identify(store: Store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
     """Identify every acquisition of ``acq_refs`` and build the family; one store version."""
     ids = [store.resolve(r) for r in acq_refs]
     if len(set(ids)) != len(ids):
@@ -85,7 +87,7 @@ def identify(store, acq_refs: list[str], options: IdentifyOptions, *, force: boo
     return execute(store, STAGE_DEF, params, ids, lambda: _compute(store, ids, options), force=force)
 
 
-def _compute(store, ids: list[str], options: IdentifyOptions) -> Artefacts:
+def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefacts:
     import pandas as pd
 
     from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
@@ -187,7 +189,7 @@ def _notes(models, fam, consistency=()) -> list[str]:
     return notes
 
 
-def identify_import(store, path: Path, *, ts_s: float, input_col: str, output_col: str,
+def identify_import(store: Store, path: Path, *, ts_s: float, input_col: str, output_col: str,
                     options: IdentifyOptions, detrend: bool = True, force: bool = False) -> StageResult:
     """Identify an external record (CSV, .dat, .mat) through the same fitting code.
 

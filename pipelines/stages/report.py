@@ -10,8 +10,12 @@ from __future__ import annotations
 import logging
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
+
+if TYPE_CHECKING:
+    from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
 
@@ -19,7 +23,7 @@ STAGE = "report"
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def _compute(store, vid: str) -> Artefacts:
+def _compute(store: Store, vid: str) -> Artefacts:
     from workbench.pipelines.report.build import report_html
 
     art = Artefacts()
@@ -28,7 +32,7 @@ def _compute(store, vid: str) -> Artefacts:
     return art
 
 
-def build_report(store, ref: str, *, force: bool = False, out_dir: Path | None = None) -> tuple[StageResult, Path]:
+def build_report(store: Store, ref: str, *, force: bool = False, out_dir: Path | None = None) -> tuple[StageResult, Path]:
     """Build (or find) the report version of ``ref`` and export it; returns (result, html path)."""
     vid = store.resolve(ref)
     result = execute(store, STAGE_DEF, {"of": vid}, [vid], lambda: _compute(store, vid), force=force)

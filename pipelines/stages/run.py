@@ -14,10 +14,14 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from workbench.pipelines.config.campaign import Campaign
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.stages.engine import StageResult
+
+if TYPE_CHECKING:
+    from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +74,7 @@ def preflight(campaign: Campaign) -> None:
         raise PipelineError(f"{where}: validate.baselines: unknown {sorted(unknown)}; valid: {', '.join(BASELINES)}")
 
 
-def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), progress_factory=None,
+def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (), progress_factory=None,
                  report_dir: Path | None = None) -> RunSummary:
     """Run every stage of ``campaign``; returns the results with the report's path.
 
@@ -118,7 +122,7 @@ def run_campaign(store, campaign: Campaign, *, force: tuple[str, ...] = (), prog
     return summary
 
 
-def _summary_rows(store, validate_id: str) -> list[dict]:
+def _summary_rows(store: Store, validate_id: str) -> list[dict]:
     """The validation's own summary (one row per scenario and controller), as dicts.
 
     Read from ``summary.json`` (no pandas on a cache hit); versions made before it existed have

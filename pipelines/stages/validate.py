@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
     import pandas as pd
 
+    from workbench.datasets import Store
     from workbench.rig.base import Controller, Recording
 
 log = logging.getLogger(__name__)
@@ -138,7 +139,7 @@ def scenarios_params(scenarios: tuple[Scenario, ...]) -> list[dict]:
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = False,
+def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: bool = False,
              progress_factory=None) -> StageResult:
     """Run every scenario with every controller; one store version with the recordings and metrics."""
     design_id = store.resolve(design_ref)
@@ -155,7 +156,7 @@ def validate(store, design_ref: str, options: ValidateOptions, *, force: bool = 
                    force=force)
 
 
-def _compute(store, design_id, scenarios, options: ValidateOptions, base_params, params,
+def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_params, params,
              progress_factory) -> Artefacts:
     import pandas as pd
 
