@@ -73,3 +73,31 @@ def steady_x0():
 def realdata_dir() -> Path:
     """The public input/output records shipped with the tests (``tests/data/realdata``, see its README)."""
     return Path(__file__).resolve().parent / "data" / "realdata"
+
+
+def _replay_state_space(d: dict, r: np.ndarray, y: np.ndarray, u0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The equations of ``workbench.rig.closed_loop`` in plain numpy: (u, v) for inputs r, y."""
+    lo, hi = d["duty_min"], d["duty_max"]
+    u0c = min(max(u0, lo), hi)
+    xf = d["f_x0"] * r[0]
+    x = d["x0"][:, 0] * r[0] + d["x0"][:, 1] * y[0] + d["x0"][:, 2] * u0c
+    us, vs = [], []
+    for rk, yk in zip(r, y, strict=True):
+        rf = d["f_d"] * rk + (d["f_c"][0] - d["f_c"][1]) @ xf
+        xf = d["f_a"] @ xf + d["f_b"] * rk + d["f_e"] * rf
+        w = np.array([rf, yk, rf - yk])
+        v = d["d"] @ w + (d["c"][0] - d["c"][1] + d["c"][2]) @ x
+        u = min(max(v, lo), hi)
+        xn = d["a"] @ x + d["b"] @ w + d["b_v"] * v + d["b_u"] * u + d["b_aw"] * (u - v)
+        if u != v and (v > hi and w[2] > 0 or v < lo and w[2] < 0):
+            xn = np.where(d["hold"], x, xn)
+        x = np.clip(xn, d["x_min"], d["x_max"])
+        us.append(u)
+        vs.append(v)
+    return np.array(us), np.array(vs)
+
+
+@pytest.fixture(scope="session")
+def replay_state_space():
+    """The compiled loop's controller equations in plain numpy, to check ``to_state_space()`` exports."""
+    return _replay_state_space

@@ -51,13 +51,13 @@ def plain(value: Any) -> Any:
     return str(value)
 
 
-def dumps(value: Any) -> str:
+def dumps(value: Any, *, sort_keys: bool = False) -> str:
     """Strict JSON text of ``value`` (never ``NaN``, ``Infinity`` or ``"nan"``)."""
-    return json.dumps(plain(value), indent=2, allow_nan=False)
+    return json.dumps(plain(value), indent=2, allow_nan=False, sort_keys=sort_keys)
 
 
-def emit_json(value: Any) -> None:
-    sys.stdout.write(dumps(value) + "\n")
+def emit_json(value: Any, *, sort_keys: bool = False) -> None:
+    sys.stdout.write(dumps(value, sort_keys=sort_keys) + "\n")
     sys.stdout.flush()
 
 

@@ -22,6 +22,7 @@ from rich.table import Table
 from rich.tree import Tree
 
 from workbench.pipelines.cli.app import app, state, stdout
+from workbench.pipelines.cli.output import emit_json
 
 #: ``gc`` without ``--yes`` refuses to delete more objects than this, or more than this share of the store.
 GC_CONFIRM_OBJECTS = 20
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 
 
 def _echo_json(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=2, sort_keys=True, default=str))
+    emit_json(obj, sort_keys=True)  # strict: NaN/inf as null, other objects as their str
 
 
 def _size(n_bytes: int) -> str:

@@ -271,9 +271,18 @@ def _installed_tree() -> SourceTree:
 
 
 def code_version(module: str, *, tree: SourceTree | None = None) -> str:
-    """``<dist version>+<12 hex>`` of the import closure of ``module`` (a stage module)."""
-    digest = (tree or _installed_tree()).digest(module)
-    return f"{dist_version(DIST_NAME)}+{digest[:12]}"
+    """``<dist version>+<12 hex>`` of the import closure of ``module`` (a stage module).
+
+    For the installed sources the answer is computed once per process (acquire asks for every
+    experiment of a campaign); a given ``tree`` is always read afresh."""
+    if tree is None:
+        return _installed_code_version(module)
+    return f"{dist_version(DIST_NAME)}+{tree.digest(module)[:12]}"
+
+
+@functools.cache
+def _installed_code_version(module: str) -> str:
+    return f"{dist_version(DIST_NAME)}+{_installed_tree().digest(module)[:12]}"
 
 
 def environment() -> dict[str, str]:

@@ -129,31 +129,9 @@ def test_duty_unsat_is_the_unclipped_output():
         assert uk == min(max(c.duty_unsat, lim[0]), lim[1])
 
 
-def replay_state_space(d: dict, r: np.ndarray, y: np.ndarray, u0: float) -> tuple[np.ndarray, np.ndarray]:
-    """The equations of ``workbench.rig.closed_loop`` in plain numpy: (u, v) for inputs r, y."""
-    lo, hi = d["duty_min"], d["duty_max"]
-    u0c = min(max(u0, lo), hi)
-    xf = d["f_x0"] * r[0]
-    x = d["x0"][:, 0] * r[0] + d["x0"][:, 1] * y[0] + d["x0"][:, 2] * u0c
-    us, vs = [], []
-    for rk, yk in zip(r, y, strict=True):
-        rf = d["f_d"] * rk + (d["f_c"][0] - d["f_c"][1]) @ xf
-        xf = d["f_a"] @ xf + d["f_b"] * rk + d["f_e"] * rf
-        w = np.array([rf, yk, rf - yk])
-        v = d["d"] @ w + (d["c"][0] - d["c"][1] + d["c"][2]) @ x
-        u = min(max(v, lo), hi)
-        xn = d["a"] @ x + d["b"] @ w + d["b_v"] * v + d["b_u"] * u + d["b_aw"] * (u - v)
-        if u != v and (v > hi and w[2] > 0 or v < lo and w[2] < 0):
-            xn = np.where(d["hold"], x, xn)
-        x = np.clip(xn, d["x_min"], d["x_max"])
-        us.append(u)
-        vs.append(v)
-    return np.array(us), np.array(vs)
-
-
 @pytest.mark.parametrize("anti_windup", [True, False])
 @pytest.mark.parametrize("prefilter", [True, False])
-def test_state_space_export_reproduces_step(anti_windup, prefilter):
+def test_state_space_export_reproduces_step(anti_windup, prefilter, replay_state_space):
     ts = 0.01
     c = QftController(discretise_filter(paper_g(), ts), discretise_filter(paper_f(), ts) if prefilter else None,
                       duty_limits=(-0.8, 0.9), anti_windup=anti_windup)

@@ -125,32 +125,10 @@ def test_windup_shows_a_large_overshoot_and_anti_windup_removes_it():
         assert abs(f[-1] - 6000.0) < 0.02 * step, mode
 
 
-def replay_state_space(d: dict, r: np.ndarray, y: np.ndarray, u0: float) -> tuple[np.ndarray, np.ndarray]:
-    """The equations of ``workbench.rig.closed_loop`` in plain numpy: (u, v) for inputs r, y."""
-    lo, hi = d["duty_min"], d["duty_max"]
-    u0c = min(max(u0, lo), hi)
-    xf = d["f_x0"] * r[0]
-    x = d["x0"][:, 0] * r[0] + d["x0"][:, 1] * y[0] + d["x0"][:, 2] * u0c
-    us, vs = [], []
-    for rk, yk in zip(r, y, strict=True):
-        rf = d["f_d"] * rk + (d["f_c"][0] - d["f_c"][1]) @ xf
-        xf = d["f_a"] @ xf + d["f_b"] * rk + d["f_e"] * rf
-        w = np.array([rf, yk, rf - yk])
-        v = d["d"] @ w + (d["c"][0] - d["c"][1] + d["c"][2]) @ x
-        u = min(max(v, lo), hi)
-        xn = d["a"] @ x + d["b"] @ w + d["b_v"] * v + d["b_u"] * u + d["b_aw"] * (u - v)
-        if u != v and (v > hi and w[2] > 0 or v < lo and w[2] < 0):
-            xn = np.where(d["hold"], x, xn)
-        x = np.clip(xn, d["x_min"], d["x_max"])
-        us.append(u)
-        vs.append(v)
-    return np.array(us), np.array(vs)
-
-
 @pytest.mark.parametrize("aw", ["back_calculation", "clamp", None])
 @pytest.mark.parametrize("derivative_on", ["measurement", "error"])
 @pytest.mark.parametrize("tf", [None, 0.02])
-def test_state_space_export_reproduces_step(aw, derivative_on, tf):
+def test_state_space_export_reproduces_step(aw, derivative_on, tf, replay_state_space):
     pid = PidController.from_paper("pid75", TS, duty_limits=(-0.7, 1.0), derivative_filter_s=tf,
                                    derivative_on=derivative_on, anti_windup=aw)
     d = pid.to_state_space()
@@ -160,6 +138,6 @@ def test_state_space_export_reproduces_step(aw, derivative_on, tf):
     y = 5000.0 + np.cumsum(rng.normal(0, 30.0, n))
     pid.reset(r[0], y[0], 0.45)
     u_ref = np.array([pid.step(rk, yk) for rk, yk in zip(r, y, strict=True)])
-    u, _ = replay_state_space(d, r, y, 0.45)  # same equations as tests/design/test_discrete.py
+    u, _ = replay_state_space(d, r, y, 0.45)
     assert np.any(u_ref == 1.0) and np.any(u_ref == -0.7)
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)

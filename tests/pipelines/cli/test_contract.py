@@ -66,7 +66,8 @@ def test_piped_tables_are_tab_separated_and_never_wrap(monkeypatch, capsys):
 
 
 def test_exit_codes_are_distinct():
-    assert len({int(c) for c in ExitCode}) == len(ExitCode)
+    # an IntEnum silently makes a repeated value an alias: count the names, not the members
+    assert len({int(c) for c in ExitCode}) == len(ExitCode.__members__)
     assert (ExitCode.USER_ERROR, ExitCode.USAGE, ExitCode.SPEC_FAILED, ExitCode.SAFETY_STOP,
             ExitCode.INTERNAL) == (1, 2, 3, 4, 70)
 

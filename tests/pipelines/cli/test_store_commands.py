@@ -9,7 +9,6 @@ from typer.testing import CliRunner
 
 from workbench.datasets import SCHEMA_VERSION, Store
 from workbench.pipelines.cli.app import app
-from workbench.pipelines.stages import STAGE_PREFIXES
 
 WIDE = {"COLUMNS": "250"}
 
@@ -20,21 +19,6 @@ def _invoke(root, *args, env=None):
     return result
 
 
-def _populate(root):
-    store = Store(root, stage_prefixes=STAGE_PREFIXES)
-    ids = []
-    for seed in range(3):
-        with store.draft("acquire", {"seed": seed}, [], "0.1") as d:
-            d.write_json("plan", {"seed": seed})
-        ids.append(d.id)
-    with store.draft("identify", {"order": 2}, ids[:2], "0.1") as ident:
-        ident.write_json("family", {"n": 2})
-    with store.draft("design", {}, [ident.id], "0.1") as design:
-        design.write_json("controller", {})
-    store.close()
-    return ids, ident.id, design.id
-
-
 def _one_line_error(result):
     assert result.exit_code == 1
     assert "Traceback" not in result.output + result.stderr
@@ -43,8 +27,8 @@ def _one_line_error(result):
     return lines[0]
 
 
-def test_ls_table_and_json(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_ls_table_and_json(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     result = _invoke(tmp_path, "ls")
     assert result.exit_code == 0
     for vid in [*ids, ident, design]:
@@ -57,8 +41,8 @@ def test_ls_table_and_json(tmp_path):
     assert [r["id"] for r in only] == [ident]
 
 
-def test_show_and_lineage(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_show_and_lineage(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     shown = json.loads(_invoke(tmp_path, "show", design[:7], "--json").stdout)
     assert shown["id"] == design and shown["inputs"] == [ident]
     assert {a["name"] for a in shown["artefacts"]} == {"controller.json", "manifest.json"}
@@ -73,8 +57,8 @@ def test_show_and_lineage(tmp_path):
     assert {r["id"]: r["depth"] for r in rows} == {design: 0, ident: 1, ids[0]: 2, ids[1]: 2}
 
 
-def test_unknown_id_is_one_line_listing_candidates(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_unknown_id_is_one_line_listing_candidates(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     for args in (["show", "acq-ffffffffffff"], ["lineage", "nothing"], ["verify", "zzz"], ["tag", "x", "t"]):
         line = _one_line_error(_invoke(tmp_path, *args))
         assert "no version matches" in line and "candidates:" in line
@@ -82,21 +66,21 @@ def test_unknown_id_is_one_line_listing_candidates(tmp_path):
     assert any(vid in line for vid in ids)
 
 
-def test_ambiguous_prefix_is_one_line_listing_the_matches(tmp_path):
-    ids, _, _ = _populate(tmp_path)
+def test_ambiguous_prefix_is_one_line_listing_the_matches(tmp_path, populate):
+    ids, _, _ = populate(tmp_path)
     line = _one_line_error(_invoke(tmp_path, "show", "acq-"))
     assert "ambiguous" in line and all(vid in line for vid in ids)
 
 
 @pytest.mark.parametrize("bad", ["../x", "a/b", "a\x01b", ".."])
-def test_bad_ids_and_tags_are_rejected(tmp_path, bad):
-    ids, _, _ = _populate(tmp_path)
+def test_bad_ids_and_tags_are_rejected(tmp_path, bad, populate):
+    ids, _, _ = populate(tmp_path)
     assert "invalid reference" in _one_line_error(_invoke(tmp_path, "show", bad))
     assert "invalid tag" in _one_line_error(_invoke(tmp_path, "tag", ids[0], bad))
 
 
-def test_tag_then_use_it(tmp_path):
-    ids, ident, _ = _populate(tmp_path)
+def test_tag_then_use_it(tmp_path, populate):
+    ids, ident, _ = populate(tmp_path)
     result = _invoke(tmp_path, "tag", ident, "baseline")
     assert result.exit_code == 0 and f"baseline -> {ident}" in result.stdout
     assert json.loads(_invoke(tmp_path, "show", "baseline", "--json").stdout)["id"] == ident
@@ -106,8 +90,8 @@ def test_tag_then_use_it(tmp_path):
     assert "baseline" in _invoke(tmp_path, "ls").stdout
 
 
-def test_verify_ok_then_tampered(tmp_path):
-    ids, ident, _ = _populate(tmp_path)
+def test_verify_ok_then_tampered(tmp_path, populate):
+    ids, ident, _ = populate(tmp_path)
     ok = _invoke(tmp_path, "verify")
     assert ok.exit_code == 0 and ok.stdout.startswith("ok")
     assert _invoke(tmp_path, "verify", ident).exit_code == 0
@@ -121,8 +105,8 @@ def test_verify_ok_then_tampered(tmp_path):
     assert _invoke(tmp_path, "verify", ids[0]).exit_code == 0
 
 
-def test_gc_dry_run_then_for_real(tmp_path):
-    _populate(tmp_path)
+def test_gc_dry_run_then_for_real(tmp_path, populate):
+    populate(tmp_path)
     orphan = tmp_path / "objects" / "ff" / ("0" * 62)
     orphan.parent.mkdir(exist_ok=True)
     orphan.write_bytes(b"orphan")
@@ -133,8 +117,8 @@ def test_gc_dry_run_then_for_real(tmp_path):
     assert _invoke(tmp_path, "verify").exit_code == 0
 
 
-def test_newer_schema_is_refused_by_the_cli(tmp_path):
-    _populate(tmp_path)
+def test_newer_schema_is_refused_by_the_cli(tmp_path, populate):
+    populate(tmp_path)
     db = sqlite3.connect(tmp_path / "catalog.sqlite")
     db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 5),))
     db.commit()
@@ -143,7 +127,7 @@ def test_newer_schema_is_refused_by_the_cli(tmp_path):
     assert "newer" in line and str(SCHEMA_VERSION + 5) in line
 
 
-def test_store_from_environment(tmp_path, monkeypatch):
-    ids, _, _ = _populate(tmp_path)
+def test_store_from_environment(tmp_path, monkeypatch, populate):
+    ids, _, _ = populate(tmp_path)
     result = CliRunner().invoke(app, ["ls", "--json"], env={**WIDE, "WORKBENCH_STORE": str(tmp_path)})
     assert [r["id"] for r in json.loads(result.stdout)][:3] == ids

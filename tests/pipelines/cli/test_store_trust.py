@@ -9,7 +9,6 @@ from typer.testing import CliRunner
 from workbench.datasets import Store
 from workbench.pipelines.cli import app
 from workbench.pipelines.cli.store_commands import GC_CONFIRM_FRACTION, GC_CONFIRM_OBJECTS
-from workbench.pipelines.stages import STAGE_PREFIXES
 
 WIDE = {"COLUMNS": "250"}
 READ_COMMANDS = [["ls"], ["ls", "--json"], ["show", "acq-0"], ["lineage", "acq-0"], ["verify"], ["gc"],
@@ -30,21 +29,6 @@ def _one_line_error(result):
     return lines[0]
 
 
-def _populate(root):
-    store = Store(root, stage_prefixes=STAGE_PREFIXES)
-    ids = []
-    for seed in range(3):
-        with store.draft("acquire", {"seed": seed}, [], "0.1") as d:
-            d.write_json("plan", {"seed": seed})
-        ids.append(d.id)
-    with store.draft("identify", {"order": 2}, ids[:2], "0.1") as ident:
-        ident.write_json("family", {"n": 2})
-    with store.draft("design", {}, [ident.id], "0.1") as design:
-        design.write_json("controller", {})
-    store.close()
-    return ids, ident.id, design.id
-
-
 def _objects(root):
     return sorted(p for p in (root / "objects").rglob("*") if p.is_file())
 
@@ -58,8 +42,8 @@ def test_read_commands_on_a_path_without_a_store_create_nothing(tmp_path, args):
 
 
 @pytest.mark.parametrize("args", READ_COMMANDS + [["rebuild", "--json"]], ids=lambda a: "-".join(a))
-def test_every_command_refuses_an_emptied_catalog_and_names_rebuild(tmp_path, args):
-    ids, ident, _ = _populate(tmp_path)
+def test_every_command_refuses_an_emptied_catalog_and_names_rebuild(tmp_path, args, populate):
+    ids, ident, _ = populate(tmp_path)
     args = [a.replace("acq-0", ids[0]) for a in args]
     before = _objects(tmp_path)
     (tmp_path / "catalog.sqlite").write_bytes(b"")
@@ -72,8 +56,8 @@ def test_every_command_refuses_an_emptied_catalog_and_names_rebuild(tmp_path, ar
     assert _objects(tmp_path) == before and (tmp_path / "catalog.sqlite").stat().st_size == 0
 
 
-def test_delete_the_catalog_rebuild_and_everything_is_back(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_delete_the_catalog_rebuild_and_everything_is_back(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     assert _invoke(tmp_path, "tag", ident, "baseline").exit_code == 0
     listed = json.loads(_invoke(tmp_path, "ls", "--json").stdout)
     for suffix in ("", "-wal", "-shm"):
@@ -94,8 +78,8 @@ def test_delete_the_catalog_rebuild_and_everything_is_back(tmp_path):
     assert "nothing to rebuild" in _one_line_error(_invoke(tmp_path, "rebuild"))
 
 
-def test_rebuild_lists_versions_it_cannot_prove_and_exits_1(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_rebuild_lists_versions_it_cannot_prove_and_exits_1(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     store = Store(tmp_path)
     store.artefact_path(ids[0], "plan.json").unlink()
     store.close()
@@ -108,8 +92,8 @@ def test_rebuild_lists_versions_it_cannot_prove_and_exits_1(tmp_path):
     assert {r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)} == {ids[1], ids[2]}
 
 
-def test_verify_reports_unreferenced_objects(tmp_path):
-    _populate(tmp_path)
+def test_verify_reports_unreferenced_objects(tmp_path, populate):
+    populate(tmp_path)
     orphan = tmp_path / "objects" / "ff" / ("0" * 62)
     orphan.parent.mkdir(exist_ok=True)
     orphan.write_bytes(b"orphan")
@@ -118,8 +102,8 @@ def test_verify_reports_unreferenced_objects(tmp_path):
     assert json.loads(_invoke(tmp_path, "verify", "--json").stdout)["unreferenced"] == ["ff" + "0" * 62]
 
 
-def test_gc_asks_for_yes_before_deleting_more_than_a_healthy_store_leaves(tmp_path):
-    _populate(tmp_path)
+def test_gc_asks_for_yes_before_deleting_more_than_a_healthy_store_leaves(tmp_path, populate):
+    populate(tmp_path)
     n_orphans = GC_CONFIRM_OBJECTS + 1
     for i in range(n_orphans):
         orphan = tmp_path / "objects" / "ff" / f"{i:062x}"
@@ -137,8 +121,8 @@ def test_gc_asks_for_yes_before_deleting_more_than_a_healthy_store_leaves(tmp_pa
     assert len(_objects(tmp_path)) == len(before) - n_orphans and _invoke(tmp_path, "verify").exit_code == 0
 
 
-def test_gc_refuses_a_share_of_the_store_above_the_fraction(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_gc_refuses_a_share_of_the_store_above_the_fraction(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     # emptying the versions by hand (not through rm) leaves every object unreferenced
     import sqlite3
     db = sqlite3.connect(tmp_path / "catalog.sqlite")
@@ -156,8 +140,8 @@ def test_gc_refuses_a_share_of_the_store_above_the_fraction(tmp_path):
     assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == [*ids, ident, design]
 
 
-def test_rebuild_force_restores_versions_lost_from_a_readable_catalog(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_rebuild_force_restores_versions_lost_from_a_readable_catalog(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     import sqlite3
     db = sqlite3.connect(tmp_path / "catalog.sqlite")
     for table in ("lineage", "artefacts", "versions"):
@@ -172,8 +156,8 @@ def test_rebuild_force_restores_versions_lost_from_a_readable_catalog(tmp_path):
     assert "0 object(s) no version references" in _invoke(tmp_path, "verify").stdout
 
 
-def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path):
-    ids, ident, design = _populate(tmp_path)
+def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
     _invoke(tmp_path, "tag", design, "candidate")
     line = _one_line_error(_invoke(tmp_path, "rm", ids[0]))
     assert ident in line and "--cascade" in line
@@ -189,16 +173,16 @@ def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path):
 
 @pytest.mark.parametrize("bad,rule", [("acq-mine", "stage prefix 'acq-'"), ("id", "stage prefix 'idn-'"),
                                       ("good\u202etxt", "bidirectional control U+202E")])
-def test_tag_names_that_mislead_are_refused_in_one_line(tmp_path, bad, rule):
-    ids, _, _ = _populate(tmp_path)
+def test_tag_names_that_mislead_are_refused_in_one_line(tmp_path, bad, rule, populate):
+    ids, _, _ = populate(tmp_path)
     line = _one_line_error(_invoke(tmp_path, "tag", ids[0], bad))
     assert rule in line and "invalid tag" in line
 
 
-def test_a_read_only_store_still_lists_shows_and_verifies(tmp_path, monkeypatch):
+def test_a_read_only_store_still_lists_shows_and_verifies(tmp_path, monkeypatch, populate):
     from workbench.datasets import store as store_module
 
-    ids, ident, _ = _populate(tmp_path)
+    ids, ident, _ = populate(tmp_path)
     monkeypatch.setattr(store_module, "_writable", lambda root, catalog: False)
     assert _invoke(tmp_path, "ls").exit_code == 0
     assert json.loads(_invoke(tmp_path, "show", ident, "--json").stdout)["inputs"] == ids[:2]
