@@ -115,7 +115,7 @@ def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool
 def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts:
     import pandas as pd
 
-    from workbench.design import bounds, check, controller_dict, loopshape, prefilter, templates
+    from workbench.design import CheckGrid, bounds, check, controller_dict, loopshape, prefilter, templates
     from workbench.pipelines.figures.design import closed_loop_envelopes, nichols_bounds, step_envelope
 
     family, fam_info, _inputs = load_family(store, family_ref)
@@ -131,12 +131,14 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
     shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed)
     timings["loopshape_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    pf = prefilter(family, shaped.G, spec, seed=options.seed)
+    grid = CheckGrid.of(family, spec)  # the family on the dense check grid, once for every check below
+    pf = prefilter(family, shaped.G, spec, seed=options.seed, grid=grid)
     timings["prefilter_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    report = check(family, shaped.G, pf.F, spec)
+    # the prefilter's own verification is the dense check of (G, F): not computed twice
+    report = pf.check if pf.check is not None else check(family, shaped.G, pf.F, spec, grid=grid)
     g_paper, f_paper = paper_controllers()
-    report_paper = check(family, g_paper, f_paper, spec)
+    report_paper = check(family, g_paper, f_paper, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
     cost, hf = shaped.cost, shaped.hf_gain
     cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
