@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
 from workbench.design._bounds import Bounds
@@ -100,6 +101,14 @@ class LoopProblem:
                 nc, dc = family.polys(family.corners())
                 self.decay_plants += [(np.trim_zeros(a, "f"), np.trim_zeros(b, "f"))
                                       for a, b in zip(nc, dc, strict=True)]
+        # the decay plants as arrays for the compiled test: numerators left-padded with zeros
+        # to one length; denominators only when all have one length (else the roots path)
+        lp = max((len(n_p) for n_p, _ in self.decay_plants), default=1)
+        self.decay_num = np.array([np.r_[np.zeros(lp - len(n_p)), n_p] for n_p, _ in self.decay_plants]
+                                  ).reshape(-1, lp)
+        d_lens = {len(d_p) for _, d_p in self.decay_plants}
+        self.decay_den = (np.array([d_p for _, d_p in self.decay_plants]) if len(d_lens) == 1
+                          else np.zeros((0, 1)))
         self.lo, self.hi = shape_box(structure, float(self.w.min()), float(self.w.max()))
         self.n_evals = 0
         ph = bnd.phases_deg
@@ -140,34 +149,82 @@ def stable(prob: LoopProblem, num: np.ndarray, den: np.ndarray) -> np.ndarray:
     and the box corners with a decay-rate intent) have their poles in Re s < -sigma: mask (B,).
     A family without transfer functions passes (nothing to test)."""
     B = num.shape[0]
-    if not prob.has_tf:
+    if not prob.has_tf or B == 0:
         return np.ones(B, dtype=bool)
     sigma = max(prob.sigma, 1e-9)
-    chars = []
-    den_terms: dict[bytes, list[np.ndarray]] = {}   # den x d_p once per distinct denominator
-    num_terms = [num * n_p[0] if len(n_p) == 1 else None for n_p, _ in prob.decay_plants]
-    for b in range(B):   # the coefficients np.convolve gives for one controller, bit for bit
-        key = den[b].tobytes()
-        if key not in den_terms:
-            den_terms[key] = [np.convolve(den[b], d_p) for _, d_p in prob.decay_plants]
-        for i, (n_p, _) in enumerate(prob.decay_plants):
-            dd = den_terms[key][i].copy()
-            nt = num_terms[i]   # a one-coefficient numerator: the product is the convolution
-            nn = nt[b] if nt is not None else np.convolve(num[b], n_p)
-            dd[len(dd) - len(nn):] += nn
-            chars.append(dd)
-    if len({len(c) for c in chars}) != 1:
-        n_dp = len(prob.decay_plants)
-        return np.array([all(np.max(np.real(np.roots(c))) < -sigma for c in chars[b * n_dp:(b + 1) * n_dp])
-                         for b in range(B)], dtype=bool)
-    c = np.array(chars)
-    c = c[:, 1:] / c[:, :1]
-    d = c.shape[1]
-    comp = np.zeros((len(chars), d, d))
-    comp[:, 0, :] = -c
-    comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
-    re = np.max(np.real(np.linalg.eigvals(comp)), axis=1).reshape(B, len(prob.decay_plants))
-    return np.all(re < -sigma, axis=1)
+    m, n = num.shape[1], den.shape[1]
+    if (len(prob.decay_den) != len(prob.decay_plants)    # characteristic polynomials of unequal
+            or m + prob.decay_num.shape[1] > n + prob.decay_den.shape[1]):   # degree: their roots
+        return np.array([all(np.max(np.real(np.roots(np.polyadd(np.convolve(den[b], d_p),
+                                                                 np.convolve(num[b], n_p))))) < -sigma
+                             for n_p, d_p in prob.decay_plants) for b in range(B)], dtype=bool)
+    return _stable_rows(np.ascontiguousarray(num, dtype=float), np.ascontiguousarray(den, dtype=float),
+                        prob.decay_num, prob.decay_den, sigma)
+
+
+@nb.njit(cache=True)
+def _stable_rows(num: np.ndarray, den: np.ndarray, plant_num: np.ndarray, plant_den: np.ndarray,
+                 sigma: float) -> np.ndarray:   # pragma: no cover  (compiled)
+    """For each controller row: den d_p + num n_p Hurwitz-shifted by sigma for every plant
+    (rows of plant_num / plant_den, equal lengths, numerators left-padded with zeros)."""
+    B, m = num.shape
+    n = den.shape[1]
+    P, lp = plant_num.shape
+    ld = plant_den.shape[1]
+    deg = n + ld - 2
+    out = np.ones(B, dtype=np.bool_)
+    c = np.empty(deg + 1)
+    for b in range(B):
+        for p in range(P):
+            c[:] = 0.0
+            for i in range(n):
+                for k in range(ld):
+                    c[i + k] += den[b, i] * plant_den[p, k]
+            off = deg + 1 - (m + lp - 1)
+            for i in range(m):
+                for k in range(lp):
+                    c[off + i + k] += num[b, i] * plant_num[p, k]
+            if not _hurwitz_shifted(c, sigma):
+                out[b] = False
+                break
+    return out
+
+
+@nb.njit(cache=True)
+def _hurwitz_shifted(c: np.ndarray, sigma: float) -> bool:   # pragma: no cover  (compiled)
+    """Every root of the polynomial c (highest power first) in Re s < -sigma.
+
+    Routh's criterion on q(z) = p(z - sigma) (coefficients by Horner's Taylor shift): q is
+    Hurwitz exactly when every coefficient and every first-column entry of its Routh array is
+    positive (a zero entry means a root on or beyond the line: not stable)."""
+    n = len(c) - 1
+    q = c.copy()
+    for i in range(n):
+        for j in range(1, n + 1 - i):
+            q[j] -= sigma * q[j - 1]
+    if q[0] == 0.0:
+        return False
+    lead = q[0]
+    for j in range(n + 1):
+        q[j] /= lead
+        if not q[j] > 0.0:
+            return False
+    w = n // 2 + 1
+    r0 = np.zeros(w + 1)
+    r1 = np.zeros(w + 1)
+    for j in range(0, n + 1, 2):
+        r0[j // 2] = q[j]
+    for j in range(1, n + 1, 2):
+        r1[j // 2] = q[j]
+    r2 = np.zeros(w + 1)
+    for _ in range(n - 1):
+        for j in range(w):
+            r2[j] = (r1[0] * r0[j + 1] - r0[0] * r1[j + 1]) / r1[0]
+        r2[w] = 0.0
+        if not r2[0] > 0.0:
+            return False
+        r0, r1, r2 = r1, r2, r0
+    return True
 
 
 def _gain_factor(k_db: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The package interface: lazy names that type checkers see as the real objects."""
 
 import ast
+import os
 import subprocess
 import sys
 import textwrap
@@ -37,6 +38,21 @@ def test_importing_the_paper_module_loads_no_heavy_dependency():
     assert out.strip() == "[]"
 
 
+def _source_tree(tmp_path: Path) -> Path:
+    """A ``workbench`` folder of links to the packages' source folders, whatever the install
+    mode (a plain editable install maps the packages through an import hook mypy cannot see)."""
+    import workbench.datasets
+    import workbench.ident
+    import workbench.pipelines
+    import workbench.rig
+
+    root = tmp_path / "src" / "workbench"
+    root.mkdir(parents=True)
+    for pkg in (design, workbench.rig, workbench.ident, workbench.datasets, workbench.pipelines):
+        (root / pkg.__name__.rsplit(".", 1)[1]).symlink_to(Path(pkg.__file__).parent, target_is_directory=True)
+    return root.parent
+
+
 def test_mypy_sees_the_real_classes_and_functions(tmp_path):
     snippet = tmp_path / "use_design.py"
     snippet.write_text(textwrap.dedent("""
@@ -49,7 +65,7 @@ def test_mypy_sees_the_real_classes_and_functions(tmp_path):
     """))
     res = subprocess.run([sys.executable, "-m", "mypy", "--no-error-summary", "--follow-imports=silent",
                           "--ignore-missing-imports", "--cache-dir", str(tmp_path / "cache"), str(snippet)],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, env={**os.environ, "MYPYPATH": str(_source_tree(tmp_path))})
     out = res.stdout
     revealed = [line for line in out.splitlines() if "Revealed type" in line]
     assert len(revealed) == 4, out
