@@ -49,6 +49,48 @@ class PrefilterResult:
                 "complex_poles": [{"wn_rad_s": w, "zeta": z} for w, z in self.complex_poles]}
 
 
+class Tustin:
+    """``scipy.signal.bilinear(b, a, fs)`` for many (b, a) of one order ``n``, bit for bit.
+
+    scipy builds the powers of (z + 1) / sqrt(2 fs) and (z - 1) sqrt(2 fs) with
+    ``numpy.polynomial`` on every call (most of the prefilter search's time); they depend only
+    on ``fs`` and ``n``, so they are built here once, the same way, and each call does what
+    scipy then does: (b_q (z+1)^(n-q)/.. ) (z-1)^q/.., summed in order, normalised by the
+    leading denominator coefficient. ``tests/design/test_prefilter.py`` checks the equality."""
+
+    def __init__(self, fs: float, n: int) -> None:
+        fac = np.sqrt(fs * 2)
+        zp1 = np.polynomial.Polynomial((+1, 1)) / fac
+        zm1 = np.polynomial.Polynomial((-1, 1)) * fac
+        self.n = n
+        self.plus = [(zp1 ** (n - q)).coef for q in range(n + 1)]
+        self.minus = [(zm1 ** q).coef for q in range(n + 1)]
+
+    def _poly(self, c: np.ndarray) -> np.ndarray:
+        acc: np.ndarray = np.zeros(1)
+        for q, c_q in enumerate(c[::-1]):   # Polynomial(c_q * plus_q) * minus_q, then the sum
+            term = np.convolve(c_q * self.plus[q], self.minus[q])
+            if len(term) > len(acc):
+                term[:len(acc)] += acc
+                acc = term
+            else:
+                acc[:len(term)] += term
+        nz = np.nonzero(acc)[0]   # numpy.polynomial trims zero high-order coefficients
+        return acc[:nz[-1] + 1] if len(nz) else acc[:1]
+
+    def __call__(self, b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, a = np.trim_zeros(np.atleast_1d(b), "f"), np.trim_zeros(np.atleast_1d(a), "f")
+        if max(len(a), len(b)) - 1 != self.n:
+            raise ValueError(f"order {max(len(a), len(b)) - 1}, built for {self.n}")
+        num = self._poly(b)[::-1]
+        den = np.trim_zeros(self._poly(a)[::-1], "f")
+        num, den = num / den[0], den / den[0]
+        lead = 0
+        while lead < len(num) - 1 and abs(num[lead]) <= 1e-14:
+            lead += 1
+        return num[lead:], den
+
+
 def _build(x: np.ndarray, n_z: int, n_p: int, n_c: int):
     rz = tuple(10 ** x[:n_z])
     rp = tuple(10 ** x[n_z:n_z + n_p])
@@ -119,12 +161,14 @@ def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n
     ts_target = tr.settling_time_s
     os_target = tr.overshoot_max
 
+    tustin = Tustin(1.0 / dt, max(n_z, n_p + 2 * n_c))
+
     def objective(x):
         x = np.clip(x, lo, hi)
         num, den, *_ = _build(x, n_z, n_p, n_c)
         fdb = 20 * np.log10(np.abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)))
         jf = 100 * np.mean(np.clip(fdb - hi_db, 0, None) ** 2 + np.clip(lo_db - fdb, 0, None) ** 2)
-        b, a = signal.bilinear(num, den, fs=1.0 / dt)
+        b, a = tustin(num, den)
         y = signal.lfilter(b, a, ty, axis=1)
         exc = np.maximum(y_l - y, y - y_u)
         jt = np.mean(np.clip(exc, 0, None) ** 2) * time_weight
