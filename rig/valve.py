@@ -377,7 +377,8 @@ class ValveRig:
         self._u0: float | None = None
         self._closed = False
         self._extra: dict[str, list[float]] = {}
-        digest = hashlib.sha256(repr((asdict(self._load), asdict(self._valve), seed, noise)).encode())
+        digest = hashlib.sha256(repr((asdict(self._load), asdict(self._valve), seed, noise,
+                                      params.duty_min, params.duty_max)).encode())   # the duty clip too
         self._rig_id = "valve-sim-" + digest.hexdigest()[:12]
 
     # --- Rig protocol ---------------------------------------------------------------------------

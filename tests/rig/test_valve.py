@@ -211,6 +211,8 @@ def test_rig_contract_and_determinism():
     a, b, c = ValveRig(p, seed=7), ValveRig(p, seed=7), ValveRig(p, seed=8)
     assert isinstance(a, Rig)
     assert a.ts_s == p.ts_s and a.rig_id == b.rig_id and a.rig_id != c.rig_id
+    # the duty clip changes what the rig does, so it changes the rig's identity
+    assert ValveRig(dataclasses.replace(p, duty_max=0.5), seed=7).rig_id != a.rig_id
     runs = []
     for rig in (a, b, c):
         s0 = rig.start(1000.0)
