@@ -61,7 +61,7 @@ from .sim import simulate_batch as simulate_batch
 from .small_signal import LinearModel as LinearModel
 from .small_signal import linearize as linearize
 from .small_signal import p2_from_params as p2_from_params
-from .small_signal import p2_tf as p2_tf
+from .small_signal import p2_tf_from_params as p2_tf_from_params
 from .small_signal import sliding_params as sliding_params
 from .valve import CylinderLoad as CylinderLoad
 from .valve import ValveParams as ValveParams
@@ -120,7 +120,7 @@ __all__ = [
     "on_demand_energy_j",
     "operating_point",
     "p2_from_params",
-    "p2_tf",
+    "p2_tf_from_params",
     "prbs",
     "prbs_info",
     "run_closed_loop",

@@ -25,7 +25,7 @@ from workbench.rig import model
 from workbench.rig.params import RigParams
 from workbench.rig.sim import OperatingPoint, operating_point
 
-__all__ = ["p2_from_params", "p2_tf", "LinearModel", "linearize", "sliding_params"]
+__all__ = ["p2_from_params", "p2_tf_from_params", "LinearModel", "linearize", "sliding_params"]
 
 
 def p2_from_params(params: RigParams) -> tuple[float, float, float]:
@@ -43,7 +43,7 @@ def p2_from_params(params: RigParams) -> tuple[float, float, float]:
     return float(k1), float(t1), float(t2)
 
 
-def p2_tf(params: RigParams) -> control.TransferFunction:
+def p2_tf_from_params(params: RigParams) -> control.TransferFunction:
     """:func:`p2_from_params` as a ``control.TransferFunction`` (duty -> N)."""
     k1, t1, t2 = p2_from_params(params)
     return control.tf([k1], [t1 * t2, t1 + t2, 1.0])

@@ -25,7 +25,7 @@ from workbench.rig import (
     linearize,
     operating_point,
     p2_from_params,
-    p2_tf,
+    p2_tf_from_params,
     prbs,
     sliding_params,
 )
@@ -206,7 +206,7 @@ def test_p2_frequency_response_matches_linearisation() -> None:
     omega = np.logspace(-2, 1, 25)
     for p in (P30, P75):
         full = control.frequency_response(linearize(p, 5000.0).ss, omega).complex.ravel()
-        p2 = control.frequency_response(p2_tf(p), omega).complex.ravel()
+        p2 = control.frequency_response(p2_tf_from_params(p), omega).complex.ravel()
         assert np.max(np.abs(np.abs(full) / np.abs(p2) - 1.0)) < 0.01
         assert np.max(np.abs(np.angle(full / p2, deg=True))) < 2.0
 
