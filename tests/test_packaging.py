@@ -46,7 +46,10 @@ def test_no_bare_top_level_modules_get_imported(tmp_path):
 
 
 def test_installed_console_script_runs(tmp_path):
-    exe = shutil.which("workbench")
+    # the script of this interpreter's environment (a `workbench` elsewhere on PATH may belong to
+    # another environment), else the one on PATH
+    beside = Path(sys.executable).parent / "workbench"
+    exe = str(beside) if beside.is_file() else shutil.which("workbench")
     if exe is None:
         pytest.skip("the workbench console script is not on PATH (package not installed)")
     version = subprocess.run([exe, "--version"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
