@@ -1,6 +1,7 @@
 # The public interface of workbench.design (read by lazy_loader at run time and by type checkers).
 from . import (
     errors,
+    export,
     family,
     loopshape_objective,
     loopshape_search,
@@ -41,7 +42,7 @@ __all__ = [
     "LoopshapeResult", "ParametricFamily", "ParametricPlantFamily", "PidController", "PidParamError",
     "PlantFamily", "PrefilterResult", "QftController", "ShapeParams", "Spec", "SpecError", "StepMetrics",
     "Templates", "Tracking", "Weight", "bounds", "check", "controller_dict", "controller_tf",
-    "discretise_filter", "errors", "family", "filter_from_dict", "inside_envelope", "integrator_lag_family",
+    "discretise_filter", "errors", "export", "family", "filter_from_dict", "inside_envelope", "integrator_lag_family",
     "is_frf", "is_parametric", "loopshape", "loopshape_objective", "loopshape_search", "loopshape_structure",
     "merge_bounds", "p2_family", "paper", "pid", "prefilter", "second_order_zero_family", "spec",
     "step_metrics", "synthesise_tracking", "templates", "tf_coeffs", "timeresp",

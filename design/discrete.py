@@ -153,6 +153,15 @@ class QftController:
     def ts_s(self) -> float:
         return self._ts
 
+    def coefficients(self) -> dict[str, tuple[float, ...] | float | tuple[float, float]]:
+        """The realisation's coefficients (q^-1, leading 1 in ``a``, ``c``, ``fa``): controller
+        ``b``, ``a``, the anti-windup observer polynomial ``c`` (= ``a`` without anti-windup),
+        prefilter ``fb``, ``fa``, ``duty_limits`` and ``ts_s`` -- what the exports of
+        :mod:`workbench.design.export` write."""
+        return {"b": tuple(float(v) for v in self._b), "a": tuple(float(v) for v in self._a),
+                "c": tuple(float(v) for v in self._c), "fb": tuple(float(v) for v in self._fb),
+                "fa": tuple(float(v) for v in self._fa), "duty_limits": self.duty_limits, "ts_s": self._ts}
+
     def reset(self, r_n: float, y_n: float, u0: float) -> None:
         """States at equilibrium: the prefilter at rest at ``r_n``, past duties ``u0``; so a zero
         error (``r_n == y_n``) keeps the duty at ``u0`` (bumpless)."""
