@@ -1,8 +1,9 @@
 """Identification figures (matplotlib, Agg backend): functions take result objects, return a Figure.
 
-* :func:`plot_fit` — measured vs simulated output with the residual below (the paper's Fig. 10).
-* :func:`plot_frequency_responses` — FRF points of every experiment with their models, magnitude
-  and phase (the paper's Fig. 11).
+* :func:`plot_fit` — measured vs simulated output with the residual below (the paper's Fig. 10)
+  and the residual tests (autocorrelation, input cross-correlation, 99 % bands: MATLAB ``resid``).
+* :func:`plot_frequency_responses` — FRF points of every experiment (± one standard deviation)
+  with their models, magnitude and phase (the paper's Fig. 11).
 
 Nothing is written to disk here; the identify stage saves the figures.
 """
@@ -24,7 +25,9 @@ from workbench.ident import FrfResult, ProcessModel  # noqa: E402
 
 def plot_fit(model: ProcessModel, u: np.ndarray, y: np.ndarray, *, record: int = 0, y_label: str = "force [N]",
              title: str | None = None) -> Figure:
-    """Measured ``y`` and the model's simulation (initial state as fitted) with the residual.
+    """Measured ``y`` and the model's simulation (initial state as fitted), the residual, and the
+    residual tests of MATLAB's ``resid``: the residual's autocorrelation and the input-residual
+    cross-correlation with their 99 % confidence bands (``model.residual``).
 
     ``u``/``y`` must be the record the model was fitted to (record ``record`` of a joint fit).
     """
@@ -32,20 +35,52 @@ def plot_fit(model: ProcessModel, u: np.ndarray, y: np.ndarray, *, record: int =
     y = np.asarray(y, dtype=float)
     t = np.arange(y.size) * model.ts_s
     y_hat = model.simulate(u, x0="fit" if model.initial == "estimate" else "zero", record=record)
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6), gridspec_kw={"height_ratios": [3, 1]})
+    fig = plt.figure(figsize=(9, 7.5))
+    gs = fig.add_gridspec(3, 2, height_ratios=[2.4, 1.0, 1.4])
+    ax1 = fig.add_subplot(gs[0, :])
+    ax2 = fig.add_subplot(gs[1, :], sharex=ax1)
+    ax3 = fig.add_subplot(gs[2, 0])
+    ax4 = fig.add_subplot(gs[2, 1])
     ax1.plot(t, y, lw=0.8, label="measured")
     ax1.plot(t, y_hat, lw=0.8, label=f"{model.structure} simulation")
     fit = 100 * (1 - np.linalg.norm(y - y_hat) / np.linalg.norm(y - y.mean()))
     ax1.set_ylabel(y_label)
-    ax1.legend(loc="best")
+    ax1.legend(loc="best", fontsize=8)
     ax1.set_title(title or f"{model.label or model.structure}: fit {fit:.1f} % (initial state {model.initial})")
     ax1.grid(True, alpha=0.3)
     ax2.plot(t, y - y_hat, lw=0.6, color="k")
     ax2.set_ylabel("residual")
     ax2.set_xlabel("time [s]")
     ax2.grid(True, alpha=0.3)
+    res = model.record_residuals[record] if len(model.record_residuals) > record else model.residual
+    _resid_panels(ax3, ax4, res, model.ts_s)
     fig.tight_layout()
     return fig
+
+
+def _resid_panels(ax_auto, ax_x, res, ts_s: float) -> None:
+    """Autocorrelation of the residual (lags 1..M) and input-residual cross-correlation (-M..M)
+    with their 99 % bands, as MATLAB's ``resid`` draws them."""
+    m = res.max_lag
+    lag_a = np.arange(1, m + 1)
+    ax_auto.bar(lag_a, res.autocorr, width=0.6, color="C0")
+    ax_auto.axhspan(-res.auto_band, res.auto_band, color="C2", alpha=0.15, label="99 % band")
+    ax_auto.axhline(0.0, color="k", lw=0.6)
+    verdict = "white" if res.auto_passed else f"{res.auto_n_outside} lag(s) outside"
+    ax_auto.set_title(f"residual autocorrelation: {verdict}", fontsize=9)
+    ax_auto.set_xlabel(f"lag [samples of {ts_s * 1e3:g} ms]")
+    ax_auto.set_ylabel("normalised [-]")
+    ax_auto.legend(fontsize=7, loc="upper right")
+    lag_x = np.arange(-m, m + 1)
+    ax_x.bar(lag_x, res.xcorr, width=0.6, color="C1")
+    ax_x.axhspan(-res.xcorr_band, res.xcorr_band, color="C2", alpha=0.15, label="99 % band")
+    ax_x.axhline(0.0, color="k", lw=0.6)
+    verdict = "independent" if res.xcorr_passed else f"{res.xcorr_n_outside} lag(s) outside"
+    ax_x.set_title(f"input-residual cross-correlation: {verdict}", fontsize=9)
+    ax_x.set_xlabel("lag [samples] (> 0: residual after input)")
+    ax_x.legend(fontsize=7, loc="upper right")
+    for ax in (ax_auto, ax_x):
+        ax.grid(True, alpha=0.3)
 
 
 def plot_frequency_responses(models: Sequence[ProcessModel], frfs: Sequence[FrfResult | None], *,
@@ -89,7 +124,13 @@ def plot_frequency_responses(models: Sequence[ProcessModel], frfs: Sequence[FrfR
             wf, gf = f.omega_rad_s[keep], f.g[keep]
             gm = m.frequency_response(wf, discrete=discrete)
             ph_model = np.interp(wf, wl, np.degrees(np.unwrap(np.angle(g))))
-            axm.semilogx(wf, 20 * np.log10(np.abs(gf)), ".", color=c, ms=2, alpha=0.6)
+            mag = np.abs(gf)
+            std = np.sqrt(np.maximum(np.asarray(f.variance, dtype=float)[keep], 0.0))
+            lo = 20 * np.log10(np.maximum(mag - std, mag * 1e-3))
+            hi = 20 * np.log10(mag + std)
+            mag_db = 20 * np.log10(mag)
+            axm.errorbar(wf, mag_db, yerr=np.vstack([mag_db - lo, hi - mag_db]), fmt=".", color=c, ms=2,
+                         elinewidth=0.6, alpha=0.6, label=f"{lab} FRF ± 1 std" if i == 0 else None)
             axp.semilogx(wf, ph_model + np.degrees(np.angle(gf / gm)), ".", color=c, ms=2, alpha=0.6)
     axm.set_ylabel("magnitude [dB]")
     axp.set_ylabel("phase [deg]")

@@ -17,7 +17,7 @@ from workbench.design.paper import force_n_to_paper  # noqa: E402
 COLOURS = {"qft": "#1f77b4", "paper": "#2ca02c", "pid75": "#d62728", "pid30": "#ff7f0e"}
 
 
-def ladder_figure(title: str, runs: dict, *, paper_units: bool = True):
+def ladder_figure(title: str, runs: dict, *, paper_units: bool = False):
     """Force against set-point for each controller of one scenario (``runs``: name -> Recording)."""
     fig, (ax, axu) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, height_ratios=(3, 1.3))
     conv = force_n_to_paper if paper_units else (lambda x: x)
