@@ -1,39 +1,122 @@
 """A small self-contained HTML report writer: sections of text, tables and embedded figures.
 
-Figures are embedded as base64 PNG ``data:`` URIs, so the one file opens anywhere (a browser, a
-mail attachment, a CI artefact) with nothing beside it.
+Tables go through pandas' ``Styler``: units in the headers (from the column names' unit suffixes,
+``force_n`` -> "force [N]"), a sensible precision per column, booleans as yes/no coloured by what
+they mean (``good=False`` for columns where "yes" is the bad answer), and every table inside a box
+that scrolls sideways when it is wider than the page. Figures are embedded as base64 PNG ``data:``
+URIs or inline SVG, so the one file opens anywhere (a browser, a mail attachment, a CI artefact)
+with nothing beside it and no network.
 """
 
 from __future__ import annotations
 
 import base64
 import html
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 CSS = """
 body { font-family: system-ui, -apple-system, Segoe UI, sans-serif; margin: 2rem auto; max-width: 72rem;
        color: #1d232a; line-height: 1.45; padding: 0 1rem; }
-h1 { border-bottom: 2px solid #2f6fad; padding-bottom: .3rem; }
+h1 { border-bottom: 2px solid #2f6fad; padding-bottom: .3rem; overflow-wrap: anywhere; }
 h2 { margin-top: 2.2rem; color: #2f6fad; }
-table { border-collapse: collapse; margin: .8rem 0; font-size: .86rem; }
-th, td { border: 1px solid #cdd5de; padding: .25rem .5rem; text-align: right; }
+h3 { margin-bottom: .3rem; }
+p, li, figcaption, pre { overflow-wrap: anywhere; }
+.tbl { overflow-x: auto; max-width: 100%; margin: .6rem 0 1rem; }
+table { border-collapse: collapse; font-size: .84rem; }
+th, td { border: 1px solid #cdd5de; padding: .2rem .45rem; text-align: right; white-space: nowrap; }
 th { background: #eef3f8; }
 td.l, th.l { text-align: left; }
 figure { margin: 1rem 0; }
-figure img { max-width: 100%; border: 1px solid #e2e7ec; }
+figure img, figure svg { max-width: 100%; height: auto; border: 1px solid #e2e7ec; }
 figcaption { font-size: .85rem; color: #56606b; }
-.pass { color: #1b7f3b; font-weight: 600; } .fail { color: #b3261e; font-weight: 600; }
+.good { color: #1b7f3b; font-weight: 600; } .bad { color: #b3261e; font-weight: 600; }
+td.good { background: #e9f6ec; } td.bad { background: #fbe9e7; }
 .note { background: #fff8e1; border-left: 4px solid #f0b400; padding: .5rem .8rem; }
+.verdict { font-size: 1.1rem; padding: .5rem .8rem; border-radius: 4px; }
+.verdict.good { background: #e9f6ec; } .verdict.bad { background: #fbe9e7; }
+details { margin: .8rem 0; } summary { cursor: pointer; color: #2f6fad; }
+pre { background: #f2f4f7; padding: .5rem; max-width: 100%; overflow-x: auto; white-space: pre-wrap; }
 code { background: #f2f4f7; padding: 0 .2rem; }
 """
+
+#: Unit suffixes of column names (longest first): suffix -> unit shown in the header.
+UNIT_SUFFIXES = (
+    ("_n_per_m", "N/m"), ("_rad_s", "rad/s"), ("_duty_per_n", "duty/N"), ("_n_per_duty", "N/duty"),
+    ("_n_s", "N s"), ("_s2", "s²"), ("_pct", "%"), ("_percent", "%"), ("_db", "dB"), ("_deg", "deg"),
+    ("_pa", "Pa"), ("_j", "J"), ("_n", "N"), ("_s", "s"), ("_m", "m"),
+)
+
+
+def header(name: str, units: Mapping[str, str] | None = None) -> str:
+    """``force_n`` -> ``force [N]``; an explicit unit in ``units`` wins; other names unchanged."""
+    if units and name in units:
+        u = units[name]
+        return f"{name.replace('_', ' ')} [{u}]" if u else name.replace("_", " ")
+    for suffix, unit in UNIT_SUFFIXES:
+        if name.endswith(suffix) and len(name) > len(suffix):
+            return f"{name[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    return name.replace("_", " ")
+
+
+def number(v: object, digits: int = 4) -> str:
+    """A number with ``digits`` significant digits (no 14-digit floats); NaN and None as a dash."""
+    if v is None:
+        return "–"
+    if isinstance(v, bool | np.bool_):
+        return "yes" if v else "no"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        if math.isnan(f):
+            return "–"
+        if math.isinf(f):
+            return "∞" if f > 0 else "−∞"
+        if f != 0 and (abs(f) >= 1e6 or abs(f) < 1e-3):
+            return f"{f:.{digits - 1}e}"
+        return f"{f:.{digits}g}" if abs(f) < 10 ** digits else f"{f:.0f}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {number(x, digits)}" for k, x in v.items())
+    return str(v)
+
+
+def styled_table(df: pd.DataFrame, *, units: Mapping[str, str] | None = None, digits: int = 4,
+                 good: Mapping[str, bool] | None = None, max_rows: int = 400) -> str:
+    """The HTML of ``df`` through ``pandas.io.formats.style.Styler`` in a sideways-scrolling box.
+
+    Boolean columns read yes/no, green when the value is the good one (``good[col]``, default
+    True) and red otherwise. Numbers get ``digits`` significant digits; dicts print as
+    ``k = v`` lists."""
+    good = dict(good or {})
+    df = df.head(max_rows).reset_index(drop=True)
+    bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c]) or
+                 (df[c].dtype == object and len(df[c]) and all(isinstance(x, bool | np.bool_ | None) for x in df[c])
+                  and any(isinstance(x, bool | np.bool_) for x in df[c]))]
+    text_cols = [c for c in df.columns if c not in bool_cols and not pd.api.types.is_numeric_dtype(df[c])]
+    shown = df.rename(columns={c: header(str(c), units) for c in df.columns})
+    names = dict(zip(df.columns, shown.columns, strict=True))
+
+    classes = pd.DataFrame("", index=shown.index, columns=shown.columns)
+    for c in bool_cols:
+        want = good.get(c, True)
+        classes[names[c]] = ["" if x is None else ("good" if bool(x) == want else "bad") for x in df[c]]
+    for c in text_cols:
+        classes[names[c]] = "l"
+    st = shown.style.format(lambda v: html.escape(number(v, digits)), na_rep="–").hide(axis="index")
+    st = st.set_td_classes(classes)
+    return f'<div class="tbl">{st.to_html()}</div>'
 
 
 @dataclass
 class Section:
     title: str
     parts: list[str] = field(default_factory=list)
+    anchor: str = ""
 
     def text(self, text: str) -> Section:
         self.parts.append(f"<p>{html.escape(text)}</p>")
@@ -43,32 +126,29 @@ class Section:
         self.parts.append(f'<p class="note">{html.escape(text)}</p>')
         return self
 
+    def heading(self, text: str) -> Section:
+        self.parts.append(f"<h3>{html.escape(text)}</h3>")
+        return self
+
     def raw(self, fragment: str) -> Section:
         self.parts.append(fragment)
         return self
 
-    def table(self, df: pd.DataFrame, *, floatfmt: str = "{:.4g}", max_rows: int = 200) -> Section:
-        df = df.head(max_rows)
-        head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
-        rows = []
-        for _, row in df.iterrows():
-            cells = []
-            for v in row:
-                if isinstance(v, bool):
-                    cls = "pass" if v else "fail"
-                    cells.append(f'<td class="{cls}">{"yes" if v else "no"}</td>')
-                elif isinstance(v, float):
-                    cells.append(f"<td>{floatfmt.format(v)}</td>")
-                else:
-                    cells.append(f'<td class="l">{html.escape(str(v))}</td>')
-            rows.append("<tr>" + "".join(cells) + "</tr>")
-        self.parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>")
+    def table(self, df: pd.DataFrame, *, units: Mapping[str, str] | None = None, digits: int = 4,
+              good: Mapping[str, bool] | None = None, max_rows: int = 400) -> Section:
+        self.parts.append(styled_table(df, units=units, digits=digits, good=good, max_rows=max_rows))
         return self
 
-    def figure(self, png: bytes, caption: str) -> Section:
+    def details(self, summary: str, inner: str) -> Section:
+        """``inner`` HTML behind a ``<details>`` disclosure (closed until clicked)."""
+        self.parts.append(f"<details><summary>{html.escape(summary)}</summary>{inner}</details>")
+        return self
+
+    def figure(self, png: bytes, caption: str, *, fig_id: str = "") -> Section:
         b64 = base64.b64encode(png).decode()
-        self.parts.append(f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{b64}">'
-                          f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+        ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
+        self.parts.append(f'<figure{ident} class="fig"><img alt="{html.escape(caption)}" '
+                          f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>')
         return self
 
 
@@ -76,10 +156,13 @@ def render(title: str, sections: list[Section], *, subtitle: str = "") -> str:
     body = [f"<h1>{html.escape(title)}</h1>"]
     if subtitle:
         body.append(f"<p>{html.escape(subtitle)}</p>")
-    toc = "".join(f'<li><a href="#s{i}">{html.escape(s.title)}</a></li>' for i, s in enumerate(sections))
-    body.append(f"<ol>{toc}</ol>")
+    toc = "".join(f'<li><a href="#{s.anchor or f"s{i}"}">{html.escape(s.title)}</a></li>'
+                  for i, s in enumerate(sections))
+    body.append(f"<nav><ol>{toc}</ol></nav>")
     for i, s in enumerate(sections):
-        body.append(f'<h2 id="s{i}">{html.escape(s.title)}</h2>')
+        body.append(f'<section id="{s.anchor or f"s{i}"}"><h2>{html.escape(s.title)}</h2>')
         body.extend(s.parts)
-    return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}"
+        body.append("</section>")
+    return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}"
             f"</title><style>{CSS}</style></head><body>{''.join(body)}</body></html>")

@@ -84,20 +84,25 @@ class _Images(HTMLParser):
 
 
 def test_report_embeds_every_figure(campaign_store):
+    """The validation stage's stored figures are all embedded; the identify and design figures are
+    drawn by the report from the stored artefacts (fits, FRF, Nichols chart, templates, Bode...)."""
+    from workbench.pipelines.report.build import DESIGN_FIGURES
+
     root, summary = campaign_store
     html = Path(summary["report"]).read_text()
     parser = _Images()
     parser.feed(html)
     store = Store(root)
-    n_figures = 0
+    stored = 0
     for r in summary["results"]:
-        if r["stage"] in ("acquire", "report"):
-            continue
-        n_figures += len(store.load(r["id"]).manifest.get("figures", {}))
-    assert n_figures >= 10
-    assert len(parser.srcs) == n_figures
+        if r["stage"] in ("validate", "energy"):
+            stored += len(store.load(r["id"]).manifest.get("figures", {}))
+    n_ident = 3 + 1  # a fit per experiment and the FRF
+    assert stored >= 3
+    assert len(parser.srcs) == stored + n_ident + len(DESIGN_FIGURES)
     assert all(s.startswith("data:image/png;base64,") for s in parser.srcs)
-    assert "QFT against PID" in html and "Lineage" in html
+    assert html.count('id="stored-') == stored
+    assert "QFT against" in html and "Lineage" in html
 
 
 def test_killed_run_resumes_from_the_last_published_version(tmp_path):
@@ -134,3 +139,80 @@ def test_bad_campaign_file_is_named(tmp_path):
     res = CliRunner(env=ENV).invoke(app, ["--store", str(tmp_path / "s"), "run", str(camp)])
     assert res.exit_code == 1
     assert re.search(r"unknown key 'validate.baseline'.*did you mean 'baselines'", res.output)
+
+
+#: The Debian Chromium (tests/system-deps.sh installs it) driven by Playwright; never a downloaded browser.
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+#: In the page: the page's width, the elements sticking out of it (outside a scroll box), the
+#: figures (loaded images, inline SVG), the summary and any request that left the file.
+_LAYOUT_JS = """() => {
+  const width = document.documentElement.clientWidth;
+  const inScrollBox = (el) => {
+    for (let p = el.parentElement; p; p = p.parentElement) {
+      const ox = getComputedStyle(p).overflowX;
+      if (ox === 'auto' || ox === 'scroll' || ox === 'hidden') return true;
+    }
+    return false;
+  };
+  const wide = [];
+  for (const el of document.body.querySelectorAll('*')) {
+    const r = el.getBoundingClientRect();
+    if (r.width > 0 && r.right > width + 0.5 && !inScrollBox(el))
+      wide.push(el.tagName + (el.id ? '#' + el.id : '') + '.' + el.className + ' ' + Math.round(r.right));
+  }
+  const figures = {};
+  for (const f of document.querySelectorAll('figure[id]')) {
+    const img = f.querySelector('img');
+    figures[f.id] = img ? (img.complete && img.naturalWidth > 0) : !!f.querySelector('svg');
+  }
+  const summary = document.getElementById('summary');
+  const first = document.querySelector('section');
+  return {width, scrollWidth: document.documentElement.scrollWidth, wide, figures,
+          summary: summary ? summary.innerText : null, firstSection: first ? first.id : null,
+          scrollBoxes: document.querySelectorAll('.tbl').length,
+          details: Array.from(document.querySelectorAll('details > summary')).map(s => s.innerText)};
+}"""
+
+
+@pytest.mark.parametrize("viewport_width", [1280, 800])
+def test_report_renders_in_headless_chromium(campaign_store, viewport_width):
+    """The campaign's report as a browser shows it: nothing wider than the page (wide tables scroll
+    inside their box), every figure present and decoded, the summary first, the file self-contained."""
+    from playwright.sync_api import sync_playwright
+
+    from workbench.pipelines.report.build import DESIGN_FIGURES
+
+    _root, summary = campaign_store
+    path = Path(summary["report"])
+    assert path.stat().st_size < 10 * 2**20
+    requests: list[str] = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": viewport_width, "height": 900})
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(path.as_uri(), wait_until="load")
+            out = page.evaluate(_LAYOUT_JS)
+            # the check itself: an element wider than the page outside a scroll box is seen
+            page.evaluate("() => document.body.insertAdjacentHTML('beforeend', "
+                          "'<p id=\"too-wide\" style=\"width: 3000px\">x</p>')")
+            control = page.evaluate(_LAYOUT_JS)
+        finally:
+            browser.close()
+    assert out["scrollWidth"] <= out["width"], out["wide"][:10]
+    assert out["wide"] == []
+    assert control["scrollWidth"] > control["width"] and any("too-wide" in w for w in control["wide"])
+    figures = out["figures"]
+    assert set(DESIGN_FIGURES) <= set(figures)
+    assert {"fig-frf", "fig-fit-0", "fig-fit-1", "fig-fit-2"} <= set(figures)
+    assert any(f.startswith("stored-fig_") for f in figures)  # the validation stage's figures
+    assert all(figures.values()), [k for k, ok in figures.items() if not ok]
+    assert out["firstSection"] == "summary" and out["summary"].lstrip().startswith("Summary")
+    for what in ("Identified", "Designed", "Validated", "K [N/duty]", "T1 [s]", "holds"):
+        assert what in out["summary"]
+    assert any(d.startswith("all step metrics") for d in out["details"])
+    assert out["scrollBoxes"] >= 5
+    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []
