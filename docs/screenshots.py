@@ -38,7 +38,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("report", type=Path)
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "img")
-    ap.add_argument("--width", type=int, default=1100)
+    ap.add_argument("--width", type=int, default=1360)
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as pw:

@@ -197,21 +197,20 @@ def _identified_table(ident) -> pd.DataFrame | None:
         res = md.get("residual") or {}
         rows.append({
             "experiment": m["label"],
-            "stiffness [kN/m]": (m["stiffness_n_per_m"] or float("nan")) / 1e3,
             "K [N/duty]": _pm(md["k"], std.get("k", float("nan"))),
             "T1 [s]": _pm(md["t1_s"], std.get("t1_s", float("nan"))),
             "T2 [s]": _pm(md["t2_s"], std.get("t2_s", float("nan"))),
             "fit [%]": md.get("fit_percent"),
             "residual white": int(res.get("auto_n_outside", 1)) == 0,
-            "independent of input": int(res.get("xcorr_n_outside", 1)) == 0,
+            "input-independent": int(res.get("xcorr_n_outside", 1)) == 0,
         })
     env, nom = fam["envelope"], fam["nominal_params"]
     rows.append({
-        "experiment": f"family ({100 * fam['confidence']:g} % box)", "stiffness [kN/m]": float("nan"),
+        "experiment": f"family ({100 * fam['confidence']:g} % box)",
         "K [N/duty]": f"{number(env['k'][0])} … {number(env['k'][1])} (nominal {number(nom['k'])})",
         "T1 [s]": f"{number(env['t1_s'][0])} … {number(env['t1_s'][1])} (nominal {number(nom['t1_s'])})",
         "T2 [s]": f"{number(env['t2_s'][0])} … {number(env['t2_s'][1])} (nominal {number(nom['t2_s'])})",
-        "fit [%]": float("nan"), "residual white": None, "independent of input": None,
+        "fit [%]": float("nan"), "residual white": None, "input-independent": None,
     })
     return pd.DataFrame(rows)
 
@@ -236,7 +235,7 @@ def _validated_table(val) -> pd.DataFrame | None:
         "all pass": [bool(c) and int(p) == int(c) for p, c in zip(s["passed"], s["counted"], strict=True)],
         "limited steps": s["limited"],
         "worst overshoot [%]": s["worst_overshoot_pct"], "worst settling [s]": s["worst_settling_s"],
-        "worst steady-state error [%]": s["worst_sse_pct"], "inside Tl/Tu": s["inside_envelope"],
+        "worst sse [%]": s["worst_sse_pct"], "inside Tl/Tu": s["inside_envelope"],
         "energy [J]": s["energy_j"]})
     return out
 

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 CSS = """
-body { font-family: system-ui, -apple-system, Segoe UI, sans-serif; margin: 2rem auto; max-width: 72rem;
+body { font-family: system-ui, -apple-system, Segoe UI, sans-serif; margin: 2rem auto; max-width: 80rem;
        color: #1d232a; line-height: 1.45; padding: 0 1rem; }
 h1 { border-bottom: 2px solid #2f6fad; padding-bottom: .3rem; overflow-wrap: anywhere; }
 h2 { margin-top: 2.2rem; color: #2f6fad; }
@@ -29,7 +29,7 @@ p, li, figcaption, pre { overflow-wrap: anywhere; }
 .tbl { overflow-x: auto; max-width: 100%; margin: .6rem 0 1rem; }
 table { border-collapse: collapse; font-size: .84rem; }
 th, td { border: 1px solid #cdd5de; padding: .2rem .45rem; text-align: right; white-space: nowrap; }
-th { background: #eef3f8; }
+th { background: #eef3f8; text-align: center; }
 td.l, th.l { text-align: left; }
 figure { margin: 1rem 0; }
 figure img, figure svg { max-width: 100%; height: auto; border: 1px solid #e2e7ec; }
