@@ -274,6 +274,7 @@ def closed_loop_envelopes(report, *, with_prefilter: bool = True) -> Figure:
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
     return fig
 
 
@@ -295,4 +296,5 @@ def step_envelope(report) -> Figure:
     ax.set_title("step responses")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
     return fig

@@ -23,13 +23,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.figures.png import figure_png as _figure_png
 from workbench.pipelines.report.html import Section, number, render, styled_table
 
 if TYPE_CHECKING:
     from workbench.datasets import Store
 
 log = logging.getLogger(__name__)
+
+
+def figure_png(fig, dpi: int = 100) -> bytes:
+    """The report's figures are laid out by ``tight_layout``: drawn once, not cropped again."""
+    return _figure_png(fig, dpi=dpi, tight=False)
 
 STAGE = "report"
 ORDER = ("acquire", "identify", "design", "validate", "energy")
@@ -129,7 +134,7 @@ class _Design:
     def check(self):
         from workbench.design import check
 
-        return check(self.family, self.G, self.F, self.spec, n_omega=300)
+        return check(self.family, self.G, self.F, self.spec, n_omega=300, n_step_plants=30)
 
 
 def _design_figures(sec: Section, d: _Design) -> None:
@@ -349,7 +354,7 @@ def _identify_figures(sec: Section, fam: dict, lin: _Lineage) -> bool:
         u, y = align_rig_convention(samples["duty"].to_numpy(), samples["force_n"].to_numpy())
         fig = plot_fit(m.model, u, y, title=f"{m.label}: measured and simulated force (P2, fit "
                                             f"{m.model.fit_percent:.1f} %)")
-        sec.figure(figure_png(fig, dpi=90), f"{m.label}: measured against simulated force, the residual, its "
+        sec.figure(figure_png(fig), f"{m.label}: measured against simulated force, the residual, its "
                    "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid).",
                    fig_id=f"fig-fit-{i}")
     frfs = [m.frf for m in family.members]

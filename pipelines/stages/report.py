@@ -2,7 +2,9 @@
 
 The report is itself a store version (stage ``report``, artefact ``report.html``; a cache hit
 when nothing upstream changed) and is also exported to ``<store>/reports/<id>.html`` so that a
-person can open it by name. The HTML is assembled by :mod:`workbench.pipelines.report.build`.
+person can open it by name. The HTML is assembled by :mod:`workbench.pipelines.report.build`: a
+summary first (identified, designed, validated, whether each spec holds), one section per stage
+with the figures drawn from the stored artefacts, the comparison with the seed paper, the lineage.
 """
 
 from __future__ import annotations
