@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.pipelines.figures.png import figure_png as _figure_png
+from workbench.pipelines.figures.png import figure_svg
 from workbench.pipelines.report.html import Section, number, render, styled_table
 
 if TYPE_CHECKING:
@@ -354,9 +355,9 @@ def _identify_figures(sec: Section, fam: dict, lin: _Lineage) -> bool:
         u, y = align_rig_convention(samples["duty"].to_numpy(), samples["force_n"].to_numpy())
         fig = plot_fit(m.model, u, y, title=f"{m.label}: measured and simulated force (P2, fit "
                                             f"{m.model.fit_percent:.1f} %)")
-        sec.figure(figure_png(fig), f"{m.label}: measured against simulated force, the residual, its "
-                   "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid).",
-                   fig_id=f"fig-fit-{i}")
+        sec.svg_figure(figure_svg(fig), f"{m.label}: measured against simulated force, the residual, its "
+                       "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid)",
+                       fig_id=f"fig-fit-{i}")
     frfs = [m.frf for m in family.members]
     sec.heading("Frequency responses")
     sec.figure(figure_png(plot_frequency_responses([m.model for m in family.members], frfs,

@@ -34,6 +34,7 @@ td.l, th.l { text-align: left; }
 figure { margin: 1rem 0; }
 figure img, figure svg { max-width: 100%; height: auto; border: 1px solid #e2e7ec; }
 figcaption { font-size: .85rem; color: #56606b; }
+figure.zoom svg { display: block; width: 100%; max-width: 60rem; cursor: zoom-in; touch-action: none; }
 .good { color: #1b7f3b; font-weight: 600; } .bad { color: #b3261e; font-weight: 600; }
 td.good { background: #e9f6ec; } td.bad { background: #fbe9e7; }
 .note { background: #fff8e1; border-left: 4px solid #f0b400; padding: .5rem .8rem; }
@@ -144,12 +145,45 @@ class Section:
         self.parts.append(f"<details><summary>{html.escape(summary)}</summary>{inner}</details>")
         return self
 
+    def svg_figure(self, svg: str, caption: str, *, fig_id: str = "") -> Section:
+        """An inline SVG figure (a long trace): the wheel zooms, a drag pans, a double click resets."""
+        ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
+        self.parts.append(f'<figure{ident} class="fig zoom">{svg}<figcaption>{html.escape(caption)} '
+                          "(wheel: zoom, drag: pan, double click: reset)</figcaption></figure>")
+        return self
+
     def figure(self, png: bytes, caption: str, *, fig_id: str = "") -> Section:
         b64 = base64.b64encode(png).decode()
         ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
         self.parts.append(f'<figure{ident} class="fig"><img alt="{html.escape(caption)}" '
                           f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>')
         return self
+
+
+#: Zoom and pan of the inline SVG figures through their viewBox (no library, no network).
+ZOOM_JS = """
+document.querySelectorAll('figure.zoom svg').forEach(function (svg) {
+  var vb0 = svg.viewBox.baseVal, home = [vb0.x, vb0.y, vb0.width, vb0.height], drag = null;
+  function set(v) { svg.setAttribute('viewBox', v.join(' ')); }
+  function cur() { var b = svg.viewBox.baseVal; return [b.x, b.y, b.width, b.height]; }
+  function at(ev) { var r = svg.getBoundingClientRect(), v = cur();
+    return [v[0] + (ev.clientX - r.left) / r.width * v[2], v[1] + (ev.clientY - r.top) / r.height * v[3]]; }
+  svg.addEventListener('wheel', function (ev) {
+    ev.preventDefault();
+    var k = ev.deltaY < 0 ? 0.8 : 1.25, p = at(ev), v = cur();
+    var w = Math.min(home[2], v[2] * k), h = Math.min(home[3], v[3] * k);
+    set([p[0] - (p[0] - v[0]) * w / v[2], p[1] - (p[1] - v[1]) * h / v[3], w, h]);
+  }, {passive: false});
+  svg.addEventListener('pointerdown', function (ev) { drag = [ev.clientX, ev.clientY, cur()]; });
+  window.addEventListener('pointerup', function () { drag = null; });
+  svg.addEventListener('pointermove', function (ev) {
+    if (!drag) return;
+    var r = svg.getBoundingClientRect(), v = drag[2];
+    set([v[0] - (ev.clientX - drag[0]) / r.width * v[2], v[1] - (ev.clientY - drag[1]) / r.height * v[3], v[2], v[3]]);
+  });
+  svg.addEventListener('dblclick', function () { set(home); });
+});
+"""
 
 
 def render(title: str, sections: list[Section], *, subtitle: str = "") -> str:
@@ -165,4 +199,4 @@ def render(title: str, sections: list[Section], *, subtitle: str = "") -> str:
         body.append("</section>")
     return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}"
-            f"</title><style>{CSS}</style></head><body>{''.join(body)}</body></html>")
+            f"</title><style>{CSS}</style></head><body>{''.join(body)}<script>{ZOOM_JS}</script></body></html>")
