@@ -210,7 +210,9 @@ def _identified_table(ident) -> pd.DataFrame | None:
             "residual white": int(res.get("auto_n_outside", 1)) == 0,
             "input-independent": int(res.get("xcorr_n_outside", 1)) == 0,
         })
-    env, nom = fam["envelope"], fam["nominal_params"]
+    env, nom = fam.get("envelope"), fam.get("nominal_params")
+    if not env or not nom:
+        return pd.DataFrame(rows) if rows else None
     rows.append({
         "experiment": f"family ({100 * fam['confidence']:g} % box)",
         "K [N/duty]": f"{number(env['k'][0])} … {number(env['k'][1])} (nominal {number(nom['k'])})",
@@ -251,7 +253,7 @@ def _summary(lin: _Lineage) -> Section:
     ident, design, val = lin.last("identify"), lin.last("design"), lin.last("validate")
     verdicts = []
     if design is not None and "check" in design.json:
-        ok = bool(design.json["check"].get("passed"))
+        ok = bool((design.json["check"] or {}).get("passed"))
         failed = design.manifest.get("failed_specs") or []
         verdicts.append((ok, "Design: every spec holds over the whole family" if ok else
                          "Design: the check fails for " + ", ".join(failed)))
@@ -268,7 +270,7 @@ def _summary(lin: _Lineage) -> Section:
     if it is not None:
         sec.heading("Identified (P2 process models, ± one standard deviation)")
         sec.table(it)
-    if design is not None and "controller" in design.json:
+    if design is not None and "G" in (design.json.get("controller") or {}):
         c = design.json["controller"]
         sec.heading("Designed")
         rows = [{"part": "G (duty per N)", "transfer function": _tf_text(c["G"]["continuous"])}]
@@ -376,7 +378,7 @@ def _design_section(v, lin: _Lineage) -> Section:
     if comp is not None:
         sec.heading("Designed against the paper's published G and F (same family, same check)")
         sec.table(comp)
-    if "controller" in v.json and "spec" in v.json:
+    if "G" in (v.json.get("controller") or {}) and "spec" in v.json:
         ident = next((lin.by_id[i] for i in v.info.get("inputs", []) or [] if i in lin.by_id), None) \
             or lin.last("identify")
         _design_figures(sec, _Design(ident, v))
