@@ -21,10 +21,11 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 STAGE = "report"
-ORDER = ("acquire", "identify", "design", "validate", "energy")
+ORDER = ("acquire", "identify", "identify_import", "design", "validate", "energy")
 TITLES = {
     "acquire": "Experiments (PRBS acquisition)",
     "identify": "Identified models, uncertainty and the plant family",
+    "identify_import": "Models identified from an imported record",
     "design": "QFT design: bounds, loop, prefilter and verification",
     "validate": "Validation on set-point ladders: QFT against PID",
     "energy": "Energy: hybrid actuator against a valve-controlled system",

@@ -13,6 +13,7 @@ and the store are handed in."""
 STAGE_PREFIXES: dict[str, str] = {
     "acquire": "acq",
     "identify": "idn",
+    "identify_import": "idi",
     "design": "dsg",
     "validate": "val",
 }

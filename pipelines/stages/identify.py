@@ -31,8 +31,12 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 STAGE = "identify"
+#: The stage of an identification of an imported record: a model but no plant family, so it never
+#: becomes ``latest:identify`` (what ``workbench design latest:identify`` needs); ``latest:identify_import``.
+IMPORT_STAGE = "identify_import"
 MODEL_STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
 STAGE_DEF = Stage(STAGE, __name__)
+IMPORT_STAGE_DEF = Stage(IMPORT_STAGE, __name__)
 
 
 def _experiment(store: Store, ref: str):
@@ -195,7 +199,9 @@ def identify_import(store: Store, path: Path, *, ts_s: float, input_col: str, ou
 
     With ``detrend`` the means of input and output are removed first (MATLAB's ``detrend(z, 0)``,
     what users of ``procest`` do with such records). Every structure of :data:`MODEL_STRUCTURES` is
-    fitted and compared by AIC; the requested one is the headline model.
+    fitted and compared by AIC; the requested one is the headline model. The version's stage is
+    :data:`IMPORT_STAGE`: it carries no family, so ``latest:identify`` stays on the last identification
+    that does.
     """
     from workbench.pipelines.io.records import read_record
 
@@ -205,7 +211,7 @@ def identify_import(store: Store, path: Path, *, ts_s: float, input_col: str, ou
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     params = {"file_sha256": digest, "file_name": path.name, "input_col": str(input_col),
               "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure, "detrend": detrend}
-    return execute(store, STAGE_DEF, params, [], lambda: _compute_import(path, rec, ts_s, output_col, options,
+    return execute(store, IMPORT_STAGE_DEF, params, [], lambda: _compute_import(path, rec, ts_s, output_col, options,
                                                                          detrend), force=force, label=path.name)
 
 
