@@ -2,6 +2,7 @@
 
 from .errors import AmbiguousIdError as AmbiguousIdError
 from .errors import CatalogLostError as CatalogLostError
+from .errors import ExportError as ExportError
 from .errors import FormatError as FormatError
 from .errors import GcRefusedError as GcRefusedError
 from .errors import InvalidNameError as InvalidNameError
@@ -24,8 +25,10 @@ from .mcap_io import open_mcap as open_mcap
 from .mcap_io import read_mcap as read_mcap
 from .parquet_io import read_table as read_table
 from .parquet_io import write_table as write_table
+from .store import LAYOUT_SUFFIX as LAYOUT_SUFFIX
 from .store import SCHEMA_VERSION as SCHEMA_VERSION
 from .store import Draft as Draft
+from .store import ExportReport as ExportReport
 from .store import GcReport as GcReport
 from .store import RebuildReport as RebuildReport
 from .store import RemoveReport as RemoveReport
@@ -37,10 +40,13 @@ __all__ = [
     "AmbiguousIdError",
     "CatalogLostError",
     "Draft",
+    "ExportError",
+    "ExportReport",
     "FormatError",
     "GcRefusedError",
     "GcReport",
     "InvalidNameError",
+    "LAYOUT_SUFFIX",
     "McapData",
     "McapRecorder",
     "McapRecording",

@@ -176,3 +176,8 @@ class VersionInUseError(StoreError):
         self.used_by = tuple(used_by)
         super().__init__(f"version {version_id} is an input of {_listing(self.used_by)}: not removed; "
                          "remove them all with `workbench rm --cascade` (it lists what it removes)")
+
+
+class ExportError(StoreError, OSError):
+    """An artefact cannot be exported there: the file exists (and overwriting was not asked for),
+    or the path's extension contradicts the artefact's."""

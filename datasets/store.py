@@ -58,6 +58,7 @@ from workbench.datasets import keys
 from workbench.datasets.errors import (
     AmbiguousIdError,
     CatalogLostError,
+    ExportError,
     FormatError,
     GcRefusedError,
     InvalidNameError,
@@ -85,6 +86,8 @@ CATALOG_NAME = "catalog.sqlite"
 JOURNAL_NAME = "journal.jsonl"
 _HASH_BLOCK = 1 << 20
 _STALE_NEW_LOCK_S = 3600.0
+#: ``<recording>.layout`` names the Foxglove layout attached to ``<recording>.mcap`` (see :meth:`Store.export_file`).
+LAYOUT_SUFFIX = ".layout"
 
 MEDIA_TYPES = {
     ".parquet": "application/vnd.apache.parquet",
@@ -752,6 +755,22 @@ class RebuildReport:
                 "n_unreferenced": self.n_unreferenced}
 
 
+@dataclass(frozen=True)
+class ExportReport:
+    """What :meth:`Store.export_file` wrote: which artefact of which version, where, and its digest."""
+
+    version_id: str
+    name: str
+    path: str
+    size: int
+    sha256: str
+    media_type: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"version_id": self.version_id, "name": self.name, "path": self.path, "size": self.size,
+                "sha256": self.sha256, "media_type": self.media_type}
+
+
 class Store:
     """The artefact store at ``root``.
 
@@ -1230,6 +1249,100 @@ class Store:
             if a.name == name:
                 return a.path
         raise UnknownArtefactError(vid, name, [a.name for a in self._artefacts(vid)])
+
+    def exportable(self, ref: str) -> list[str]:
+        """The names :meth:`export_file` accepts for ``ref``: every artefact, and ``<name>.layout``
+        (its Foxglove layout) for every recording ``<name>.mcap``."""
+        names = [a.name for a in self._artefacts(self.resolve(ref))]
+        return sorted(names + [n[:-5] + LAYOUT_SUFFIX for n in names if n.endswith(".mcap")])
+
+    def export_file(self, ref: str, name: str, dest: Path | str, *, overwrite: bool = False) -> ExportReport:
+        """Write artefact ``name`` of ``ref`` to ``dest`` (a file, or a folder to write it into under
+        its own name) and return what was written.
+
+        ``name`` is an artefact's name (``recording.mcap``), or the name without its extension when
+        that is unique (``recording``, ``models``), or ``<recording>.layout`` for the Foxglove layout
+        attached to a recording (written as ``<recording>.layout.json``). A ``dest`` without an
+        extension gets the artefact's; one with a different extension is refused
+        (:class:`ExportError`), as is an existing file unless ``overwrite``. The bytes are checked
+        against the catalog's sha256 on the way (:class:`FormatError` if the object changed); an
+        unknown ``name`` raises :class:`UnknownArtefactError` listing :meth:`exportable`.
+        """
+        vid = self.resolve(ref)
+        arts = {a.name: a for a in self._artefacts(vid)}
+        available = self.exportable(vid)
+        layout = name.endswith(LAYOUT_SUFFIX) and name[: -len(LAYOUT_SUFFIX)] + ".mcap" in arts
+        if layout:  # the layout attached to this recording
+            src = arts[name[: -len(LAYOUT_SUFFIX)] + ".mcap"]
+            file_name, media_type = name + ".json", "application/json"
+        else:
+            stems = [n for n in arts if Path(n).stem == name or n.split(".", 1)[0] == name]
+            found = arts.get(name) or (arts[stems[0]] if len(stems) == 1 else None)
+            if found is None:
+                raise UnknownArtefactError(vid, name, available)
+            src, file_name, media_type = found, found.name, found.media_type
+        label = f"{vid}/{src.name} ({src.path})"
+        target = Path(dest)
+        if target.is_dir() or str(dest).endswith(os.sep):
+            target = target / file_name
+        want = Path(file_name).suffix
+        if want and not target.suffix:
+            target = target.with_name(target.name + want)
+        elif want and target.suffix.lower() != want.lower():
+            raise ExportError(f"{target}: {file_name} is a {want} file; give a path ending in {want} "
+                              "(or a folder)")
+        if target.exists() and not overwrite:
+            raise ExportError(f"{target} exists: not overwritten (overwrite=True, CLI --force, replaces it)")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        data: bytes | None = None  # the layout; an artefact is copied from its object
+        if layout:
+            from workbench.datasets.mcap_io import LAYOUT_ATTACHMENT, open_mcap
+
+            if not src.path.exists():
+                raise FormatError(label, "object file is missing from the store")
+            if _hash_file(src.path)[0] != src.sha256:
+                raise FormatError(label, "object changed since it was published")
+            data = open_mcap(src.path, label=label).attachments.get(LAYOUT_ATTACHMENT)
+            if data is None:
+                raise UnknownArtefactError(vid, name, [n for n in available if not n.endswith(LAYOUT_SUFFIX)])
+            digest = hashlib.sha256(data).hexdigest()
+        else:
+            digest = src.sha256
+            if not src.path.exists():
+                raise FormatError(label, "object file is missing from the store")
+        tmp = target.with_name(f".{target.name}.export-{secrets.token_hex(4)}")
+        try:
+            with open(tmp, "xb") as out:
+                if data is not None:
+                    out.write(data)
+                else:
+                    h = hashlib.sha256()
+                    with open(src.path, "rb") as f:
+                        while block := f.read(_HASH_BLOCK):
+                            h.update(block)
+                            out.write(block)
+                    if h.hexdigest() != src.sha256:
+                        raise FormatError(label, f"object changed since it was published (sha256 "
+                                          f"{h.hexdigest()[:12]}…, catalog says {src.sha256[:12]}…)")
+                out.flush()
+                os.fsync(out.fileno())
+            if overwrite:
+                os.replace(tmp, target)
+            else:
+                try:
+                    os.link(tmp, target)  # never replaces a file that appeared meanwhile
+                except FileExistsError:
+                    raise ExportError(f"{target} exists: not overwritten (overwrite=True, CLI --force, "
+                                      "replaces it)") from None
+                except OSError:  # a filesystem without hard links
+                    if target.exists():
+                        raise ExportError(f"{target} exists: not overwritten") from None
+                    os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)
+        log.info("exported %s/%s to %s", vid, name, target)
+        return ExportReport(vid, name if layout else file_name, str(target), target.stat().st_size, digest,
+                            media_type)
 
     def show(self, ref: str) -> dict[str, Any]:
         """Catalog row, artefacts (name, sha256, size, media type, path) and the manifest, as a dict."""

@@ -1,4 +1,4 @@
-"""Store commands: ``ls``, ``show``, ``lineage``, ``verify``, ``gc``, ``tag``, ``rm``, ``rebuild``.
+"""Store commands: ``ls``, ``show``, ``lineage``, ``verify``, ``gc``, ``tag``, ``rm``, ``rebuild``, ``export-file``.
 
 Each resolves what it needs in the store, prints the result on stdout (a Rich table or tree, or
 ``--json``) and leaves logs to stderr. Store errors (unknown or ambiguous id, bad name, newer
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -266,3 +267,32 @@ def tag_command(
     """Give a version a name (e.g. ``baseline``) usable wherever an id is."""
     vid = state(ctx).store(create=False).tag(ref, name, move=move)
     stdout.print(f"{escape(name)} -> {vid}", highlight=False)
+
+
+@app.command("export-file")
+def export_file_command(
+    ctx: typer.Context,
+    ref: str = typer.Argument(..., metavar="ID", help="Version id, unique prefix, tag or latest:<stage>."),
+    name: str = typer.Argument(..., metavar="NAME", help="Artefact name (recording.mcap, or recording, "
+                               "models, ...); RECORDING.layout for a recording's Foxglove layout."),
+    out: Path = typer.Option(..., "--out", "-o", help="File to write, or a folder to write it into by name."),
+    layout: bool = typer.Option(False, "--layout", help="Write the Foxglove layout attached to recording NAME."),
+    force: bool = typer.Option(False, "--force", help="Replace the file if it exists."),
+    as_json: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
+) -> None:
+    """Write one artefact of a version to a file with its proper extension.
+
+    Recordings are `.mcap` (open them in Foxglove; `NAME.layout` or `--layout` writes the layout
+    stored with them, to import in Foxglove: Layouts -> Import), tables `.parquet`, documents
+    `.json`, figures `.png`/`.svg`. An unknown NAME lists the names the version has; an existing
+    file is kept unless `--force`. The bytes are checked against the catalog on the way.
+    """
+    from workbench.datasets import LAYOUT_SUFFIX
+
+    if layout and not name.endswith(LAYOUT_SUFFIX):
+        name = name.removesuffix(".mcap") + LAYOUT_SUFFIX
+    report = state(ctx).store(create=False).export_file(ref, name, out, overwrite=force)
+    if as_json:
+        _echo_json(report.as_dict())
+        return
+    typer.echo(report.path)

@@ -364,3 +364,19 @@ def test_manifest_nan_becomes_null_instead_of_losing_the_run(tmp_path):
     assert v.manifest["wall_time_s"] is None and v.manifest["n"] == 3
     assert v.mcap("recording").manifest["equilibrium_duty"] is None
     assert v.mcap("recording").session["k"] == "2.5"
+
+
+def test_export_file_checks_the_bytes_and_knows_recording_layouts(tmp_path):
+    store = Store(tmp_path / "s")
+    a = _acquire(store)
+    assert "recording.layout" in store.exportable(a.id) and "samples.parquet" in store.exportable(a.id)
+    with pytest.raises(UnknownArtefactError):  # a recording written without plots carries no layout
+        store.export_file(a.id, "recording.layout", tmp_path)
+    report = store.export_file(a.id, "note", tmp_path / "x.txt")
+    assert (tmp_path / "x.txt").read_bytes() == b"hello" and report.size == 5
+    obj = store.artefact_path(a.id, "samples.parquet")
+    os.chmod(obj, 0o644)
+    obj.write_bytes(obj.read_bytes()[:-1] + b"?")
+    with pytest.raises(FormatError, match="changed since it was published"):
+        store.export_file(a.id, "samples", tmp_path)
+    assert not (tmp_path / "samples.parquet").exists()
