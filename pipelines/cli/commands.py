@@ -296,11 +296,16 @@ def report(
     version: str = typer.Argument(..., help="Any version id (prefix, tag): the report covers its lineage."),
     out: Path = typer.Option(None, "--out", help="Folder to export the HTML into (default STORE/reports)."),
     force: bool = typer.Option(False, "--force", help="Rebuild even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report version and the HTML path as JSON."),
 ) -> None:
     """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
     from workbench.pipelines.stages.report import build_report
 
-    result, path = build_report(state(ctx).store(create=False), version, force=force, out_dir=out)
+    store = state(ctx).store(create=False)
+    result, path = build_report(store, version, force=force, out_dir=out)
+    if as_json:
+        emit_json({**dataclasses.asdict(result), "of": store.resolve(version), "path": str(path)})
+        return
     typer.echo(f"{result.id}\t{path}")
 
 

@@ -263,9 +263,13 @@ def tag_command(
     ref: str = typer.Argument(..., metavar="ID", help="Version id, unique prefix, tag or latest:<stage>."),
     name: str = typer.Argument(..., metavar="NAME", help="Tag name, e.g. baseline."),
     move: bool = typer.Option(False, "--move", help="Move the tag if it already points elsewhere."),
+    as_json: bool = typer.Option(False, "--json", help="Print the tag and its version as JSON."),
 ) -> None:
     """Give a version a name (e.g. ``baseline``) usable wherever an id is."""
     vid = state(ctx).store(create=False).tag(ref, name, move=move)
+    if as_json:
+        _echo_json({"tag": name, "version_id": vid})
+        return
     stdout.print(f"{escape(name)} -> {vid}", highlight=False)
 
 

@@ -102,3 +102,48 @@ def test_the_help_lists_the_exit_codes():
     assert res.exit_code == 0
     for code in ("0 ok", "1 user error", "2 usage", "3 a spec failed", "4 a safety stop", "70 an internal"):
         assert code in " ".join(res.output.split()), code
+
+
+def _strict(text: str):
+    """``json.loads`` that fails on NaN/Infinity (Python's default accepts them)."""
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+
+
+def test_report_json_names_the_report_version_and_the_html(tmp_path, populate):
+    _ids, _ident, design = populate(tmp_path)
+    res = runner.invoke(app, ["--store", str(tmp_path), "report", design, "--json"])
+    assert res.exit_code == 0, res.output
+    out = _strict(res.stdout)
+    assert out["stage"] == "report" and out["of"] == design and out["status"] == "complete"
+    assert out["id"].startswith("report-") and out["path"].endswith(f"{design}.html")
+    assert "<html" in open(out["path"], encoding="utf-8").read(2000).lower()
+    again = _strict(runner.invoke(app, ["--store", str(tmp_path), "report", design, "--json"]).stdout)
+    assert again["id"] == out["id"] and again["cached"] and not out["cached"]
+
+
+def test_tag_json_names_the_tag_and_its_version(tmp_path, populate):
+    ids, _ident, _design = populate(tmp_path)
+    res = runner.invoke(app, ["--store", str(tmp_path), "tag", ids[1][:8], "baseline", "--json"])
+    assert res.exit_code == 0, res.output
+    assert _strict(res.stdout) == {"tag": "baseline", "version_id": ids[1]}
+
+
+def test_every_command_that_produces_a_result_has_json():
+    import typer.main
+
+    group = typer.main.get_command(app)
+    no_result = {"rig serve"}  # a server: it prints its URL and runs until stopped
+
+    def walk(cmd, prefix=""):
+        for name, sub in cmd.commands.items():
+            full = f"{prefix}{name}"
+            if hasattr(sub, "commands"):  # a group (typer may vendor click: match by interface)
+                yield from walk(sub, full + " ")
+            else:
+                yield full, sub
+
+    commands = dict(walk(group))
+    assert {"report", "tag", "export-file", "design check", "design new", "ls"} <= set(commands)
+    missing = [name for name, cmd in commands.items() if name not in no_result
+               and not any("--json" in getattr(p, "opts", ()) for p in cmd.params)]
+    assert missing == []
