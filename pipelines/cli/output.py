@@ -71,6 +71,12 @@ def _cell(value: Any) -> str:
     return text.replace("\t", " ").replace("\n", " ")
 
 
+def blank_line() -> None:
+    """An empty line on stdout: it separates two tables (piped, two tab-separated blocks)."""
+    sys.stdout.write("\n")
+    sys.stdout.flush()
+
+
 def emit_table(columns: Sequence[str], rows: Iterable[Sequence[Any]], *, title: str = "",
                right: Iterable[str] = ()) -> None:
     """A table on stdout: rich on a terminal, TSV (header line first) otherwise."""
@@ -85,6 +91,7 @@ def emit_table(columns: Sequence[str], rows: Iterable[Sequence[Any]], *, title: 
         out.flush()
         return
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     right = set(right)
@@ -92,5 +99,5 @@ def emit_table(columns: Sequence[str], rows: Iterable[Sequence[Any]], *, title: 
     for col in columns:
         table.add_column(col, justify="right" if col in right else "left", overflow="fold")
     for r in rows:
-        table.add_row(*(_cell(v) for v in r))
+        table.add_row(*(escape(_cell(v)) for v in r))  # data, never rich markup
     Console().print(table)

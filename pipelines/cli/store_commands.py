@@ -19,11 +19,10 @@ from typing import Any
 
 import typer
 from rich.markup import escape
-from rich.table import Table
 from rich.tree import Tree
 
 from workbench.pipelines.cli.app import app, state, stdout
-from workbench.pipelines.cli.output import emit_json
+from workbench.pipelines.cli.output import blank_line, emit_json, emit_table, is_terminal
 
 #: ``gc`` without ``--yes`` refuses to delete more objects than this, or more than this share of the store.
 GC_CONFIRM_OBJECTS = 20
@@ -57,19 +56,11 @@ def ls_command(
         records = df.drop(columns=["created"]).assign(created=df["created"].map(lambda t: t.isoformat()))
         _echo_json(records.to_dict(orient="records"))
         return
-    table = Table(show_edge=False, pad_edge=False)
-    table.add_column("id", no_wrap=True, min_width=16, style="bold")
-    table.add_column("stage", no_wrap=True)
-    table.add_column("status", no_wrap=True)
-    table.add_column("created (UTC)", no_wrap=True)
-    table.add_column("size", justify="right", no_wrap=True)
-    table.add_column("tags", min_width=8)
-    for row in df.itertuples(index=False):
-        tags = list(row.tags) + (["latest"] if row.latest else [])
-        status = row.status if row.status == "complete" else f"[yellow]{row.status}[/]"
-        table.add_row(row.id, row.stage, status, row.created.strftime("%Y-%m-%d %H:%M"),
-                      _size(int(row.size_bytes)), escape(", ".join(tags)))
-    stdout.print(table)
+    emit_table(("id", "stage", "status", "created (UTC)", "size", "tags"),
+               [(row.id, row.stage, row.status, row.created.strftime("%Y-%m-%d %H:%M"), _size(int(row.size_bytes)),
+                 ", ".join(list(row.tags) + (["latest"] if row.latest else [])))
+                for row in df.itertuples(index=False)],
+               right=("size",))
     if df.empty:
         log.warning("the store %s has no versions%s", state(ctx).store_root, f" of stage {stage}" if stage else "")
 
@@ -85,25 +76,16 @@ def show_command(
     if as_json:
         _echo_json(info)
         return
-    head = Table.grid(padding=(0, 2))
-    head.add_column(style="bold")
-    head.add_column(overflow="fold")
-    for key in ("id", "stage", "status", "reason", "created", "code_version", "attempt"):
-        if info.get(key) is not None:
-            head.add_row(key, escape(str(info[key])))
-    head.add_row("params", escape(json.dumps(info["params"], sort_keys=True)))
-    head.add_row("inputs", escape(", ".join(info["inputs"]) or "-"))
-    head.add_row("used by", escape(", ".join(info["used_by"]) or "-"))
-    head.add_row("tags", escape(", ".join(info["tags"] + (["latest"] if info["latest"] else [])) or "-"))
-    stdout.print(head)
-    table = Table(show_edge=False, pad_edge=False)
-    table.add_column("artefact", no_wrap=True)
-    table.add_column("size", justify="right", no_wrap=True)
-    table.add_column("sha256", no_wrap=True)
-    table.add_column("media type", overflow="fold")
-    for a in info["artefacts"]:
-        table.add_row(escape(a["name"]), _size(a["size"]), a["sha256"][:16], escape(a["media_type"]))
-    stdout.print(table)
+    fields = [(key, info[key]) for key in ("id", "stage", "status", "reason", "created", "code_version", "attempt")
+              if info.get(key) is not None]
+    fields += [("params", json.dumps(info["params"], sort_keys=True)), ("inputs", ", ".join(info["inputs"]) or "-"),
+               ("used by", ", ".join(info["used_by"]) or "-"),
+               ("tags", ", ".join(info["tags"] + (["latest"] if info["latest"] else [])) or "-")]
+    emit_table(("field", "value"), fields, title=f"version {info['id']}")
+    blank_line()  # piped: two tab-separated blocks, the version's fields then its artefacts
+    emit_table(("artefact", "size", "sha256", "media type"),
+               [(a["name"], _size(a["size"]), a["sha256"][:16], a["media_type"]) for a in info["artefacts"]],
+               title=f"artefacts of {info['id']}", right=("size",))
 
 
 @app.command("lineage")
@@ -132,6 +114,11 @@ def lineage_command(
                 grow(child, parent, (*path, parent))
 
     root_id = df.iloc[0]["id"]
+    if not is_terminal():  # piped: one row per version, never a wrapped tree
+        emit_table(("id", "stage", "status", "depth", "inputs"),
+                   [(r.id, r.stage, r.status, r.depth, ",".join(r.inputs)) for r in df.itertuples(index=False)],
+                   title=f"lineage of {root_id}", right=("depth",))
+        return
     tree = Tree(label(root_id))
     grow(tree, root_id, (root_id,))
     stdout.print(tree)

@@ -8,6 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from workbench.datasets import SCHEMA_VERSION, Store
+from workbench.pipelines.cli import output, store_commands
 from workbench.pipelines.cli.app import app
 
 WIDE = {"COLUMNS": "250"}
@@ -41,6 +42,14 @@ def test_ls_table_and_json(tmp_path, populate):
     assert [r["id"] for r in only] == [ident]
 
 
+def _invoke_on_a_terminal(root, *args):
+    import unittest.mock
+
+    with unittest.mock.patch.object(output, "is_terminal", lambda: True), \
+            unittest.mock.patch.object(store_commands, "is_terminal", lambda: True):
+        return _invoke(root, *args)
+
+
 def test_show_and_lineage(tmp_path, populate):
     ids, ident, design = populate(tmp_path)
     shown = json.loads(_invoke(tmp_path, "show", design[:7], "--json").stdout)
@@ -48,7 +57,7 @@ def test_show_and_lineage(tmp_path, populate):
     assert {a["name"] for a in shown["artefacts"]} == {"controller.json", "manifest.json"}
     text = _invoke(tmp_path, "show", "latest:identify").stdout
     assert ident in text and "family.json" in text and ids[0] in text
-    tree = _invoke(tmp_path, "lineage", design)
+    tree = _invoke_on_a_terminal(tmp_path, "lineage", design)
     assert tree.exit_code == 0
     lines = tree.stdout.splitlines()
     assert design in lines[0] and any(ident in line for line in lines[1:])
@@ -131,3 +140,40 @@ def test_store_from_environment(tmp_path, monkeypatch, populate):
     ids, _, _ = populate(tmp_path)
     result = CliRunner().invoke(app, ["ls", "--json"], env={**WIDE, "WORKBENCH_STORE": str(tmp_path)})
     assert [r["id"] for r in json.loads(result.stdout)][:3] == ids
+
+
+def _tsv(text):
+    import io
+
+    import pandas as pd
+
+    return pd.read_csv(io.StringIO(text), sep="\t", dtype=str, keep_default_na=False)
+
+
+def test_piped_store_tables_are_tab_separated(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
+    _invoke(tmp_path, "tag", ident, "baseline")
+    ls = _tsv(_invoke(tmp_path, "ls").stdout)
+    assert list(ls.columns) == ["id", "stage", "status", "created (UTC)", "size", "tags"]
+    assert list(ls["id"]) == [*ids, ident, design] and set(ls["status"]) == {"complete"}
+    assert ls.set_index("id").loc[ident, "tags"] == "baseline, latest"
+    shown = _invoke(tmp_path, "show", ident)
+    assert shown.stderr.splitlines() == [f"version {ident}", f"artefacts of {ident}"]  # titles: not data
+    head, arts = shown.stdout.split("\n\n")
+    fields = _tsv(head).set_index("field")["value"]
+    assert list(_tsv(head).columns) == ["field", "value"]
+    assert fields["id"] == ident and fields["inputs"] == ", ".join(ids[:2]) and fields["used by"] == design
+    arts = _tsv(arts)
+    assert list(arts.columns) == ["artefact", "size", "sha256", "media type"]
+    assert set(arts["artefact"]) == {"family.json", "manifest.json"} and (arts["sha256"].str.len() == 16).all()
+    lin = _tsv(_invoke(tmp_path, "lineage", design).stdout)
+    assert list(lin.columns) == ["id", "stage", "status", "depth", "inputs"]
+    assert dict(zip(lin["id"], lin["depth"].astype(int), strict=True)) == {design: 0, ident: 1, ids[0]: 2, ids[1]: 2}
+    assert lin.set_index("id").loc[ident, "inputs"] == ",".join(ids[:2])
+
+
+def test_store_tables_on_a_terminal_are_rich_tables(tmp_path, populate):
+    ids, _ident, _design = populate(tmp_path)
+    text = _invoke_on_a_terminal(tmp_path, "ls").stdout
+    assert "\t" not in text and all(vid in text for vid in ids)
+    assert any(ch in text for ch in "┃│━─")
