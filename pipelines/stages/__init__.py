@@ -13,7 +13,7 @@ and the store are handed in."""
 STAGE_PREFIXES: dict[str, str] = {
     "acquire": "acq",
     "identify": "idn",
-    "identify_import": "idi",
+    "identify_import": "imp",
     "design": "dsg",
     "validate": "val",
 }

@@ -28,7 +28,7 @@ def test_an_import_gets_its_own_latest_and_design_latest_identify_still_finds_th
     imported = res.stdout.split()[0]
     store = Store(tmp_path, stage_prefixes=STAGE_PREFIXES)
     assert store.resolve(imported) == imported  # the import's id is what the command printed
-    assert imported.startswith("idi-") and store.load(imported).stage == "identify_import"
+    assert imported.startswith("imp-") and store.load(imported).stage == "identify_import"
     assert store.resolve("latest:identify") == ident
     assert store.resolve("latest:identify_import") == imported
     # what `workbench design latest:identify` does first: find a family there
