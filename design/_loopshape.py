@@ -16,9 +16,11 @@ it fails, the bound set is augmented at the failing frequencies and the search i
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -97,7 +99,8 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
               n_extra_omega: int = 24, max_rounds: int = 4, method: str = "sobol_nm",
               de_options: dict[str, Any] | None = None, verify: bool = True,
               min_decay_rate_1_s: float | None = None,
-              fast_options: dict[str, Any] | None = None) -> LoopshapeResult:
+              fast_options: dict[str, Any] | None = None,
+              progress: Callable[[str, float], None] | None = None) -> LoopshapeResult:
     """Find the least-cost controller of ``structure`` meeting every bound; verify it with
     :func:`check` (prefilter-free form of tracking) and repeat with added frequencies if needed.
 
@@ -117,6 +120,10 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
     settling time (4.95 / 1.5 s = 3.3 1/s for the paper: the smallest value found for which the
     prefilter then meets the step envelope, 1.5 s settling and 10 % overshoot over the box), else 0.
     Pass 0.0 for the pure frequency-domain QFT design.
+    ``progress(step, fraction)``, if given, is called as the work goes: ``step`` is
+    ``"extra bounds"``, ``"round N: search"`` (``fraction`` of that search done: the Sobol sample
+    and each Nelder-Mead start of ``sobol_nm``, the generations of ``fast`` and ``de``) or
+    ``"round N: check"``; it only reports, the result does not depend on it.
     Raises :class:`DesignError` when no feasible controller is found.
     """
     st = controller_structure(structure)
@@ -136,7 +143,13 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
     phase_step_deg = float(bounds.phases_deg[1] - bounds.phases_deg[0])
     quad = tuple(s for s in spec.spec_names if s != "tracking")
     bnd = bounds
+
+    def tell(step: str, fraction: float) -> None:
+        if progress is not None:
+            progress(step, fraction)
+
     if n_extra_omega and quad:
+        tell("extra bounds", 0.0)
         w = np.asarray(bounds.omegas_rad_s)
         extra = np.geomspace(w.min(), w.max(), n_extra_omega + 2)[1:-1]
         extra = extra[np.min(np.abs(np.log(extra[:, None] / w[None, :])), axis=1) > 0.05]
@@ -153,7 +166,9 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
     for rounds in range(1, max_rounds + 1):
         prob = LoopProblem(bnd, family, spec.ts_s, st, margin_db, min_decay_rate_1_s)
         t_s = time.perf_counter()
-        found = search(prob, seed, x_best, options)
+        step = f"round {rounds}: search"
+        tell(step, 0.0)
+        found = search(prob, seed, x_best, options, progress=None if progress is None else functools.partial(tell, step))
         x_best = found.x
         if method == "de":   # the gain is one of DE's variables
             f_best, k_db = found.objective, found.gain_db
@@ -172,6 +187,7 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
         G = controller_tf(st, gain, sp)
         if grid is None:
             break
+        tell(f"round {rounds}: check", 0.0)
         report = check(family, G, None, spec, grid=grid)
         if report.passed:
             break

@@ -1,7 +1,8 @@
 """Search strategies of the automatic loop shaping, chosen by name (:data:`SEARCHES`).
 
 Each strategy minimises the objective of :mod:`workbench.design.loopshape_objective` over the
-shape box of a :class:`LoopProblem` and returns a :class:`SearchOutcome`:
+shape box of a :class:`LoopProblem` and returns a :class:`SearchOutcome`; an optional
+``progress(fraction)`` is called as it goes (fraction of the search done, 0 to 1):
 
 * ``sobol_nm`` (the default): a scrambled Sobol sample (seeded) of the box, then Nelder-Mead
   (restarted from its result with a fresh simplex) from the best few distinct points.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy import optimize
@@ -77,13 +79,24 @@ def nelder_mead(prob: LoopProblem, x0: np.ndarray, maxfev: int) -> tuple[np.ndar
     return np.clip(res.x, prob.lo, prob.hi), float(res.fun)
 
 
-def sobol_nm(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict) -> SearchOutcome:
+ProgressFn = Callable[[float], None]
+
+
+def _report(progress: ProgressFn | None, fraction: float) -> None:
+    if progress is not None:
+        progress(min(max(float(fraction), 0.0), 1.0))
+
+
+def sobol_nm(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *,
+             progress: ProgressFn | None = None) -> SearchOutcome:
     o = {**SOBOL_NM_DEFAULTS, **options}
     xs = _sobol(prob, seed, o["n_init"], x_warm)
     f, _ = evaluate(prob, xs)
     order = np.argsort(f)
     best_x, best_f = xs[order[0]], float(f[order[0]])
-    for i in _distinct_starts(xs, f, prob.hi - prob.lo, o["n_starts"]):
+    starts = _distinct_starts(xs, f, prob.hi - prob.lo, o["n_starts"])
+    _report(progress, 1 / (len(starts) + 1))   # the Sobol sample, then one share per start
+    for n_done, i in enumerate(starts, 1):
         x, fx = nelder_mead(prob, xs[i], o["maxfev"])
         for _ in range(o["n_restarts"]):   # restart from the result with a fresh simplex
             x2, f2 = nelder_mead(prob, x, o["maxfev"] // 2)
@@ -92,10 +105,12 @@ def sobol_nm(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: d
             x, fx = x2, f2
         if fx < best_f:
             best_x, best_f = x, fx
+        _report(progress, (n_done + 1) / (len(starts) + 1))
     return SearchOutcome(best_x, best_f)
 
 
-def fast(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict) -> SearchOutcome:
+def fast(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *,
+         progress: ProgressFn | None = None) -> SearchOutcome:
     o = {**FAST_DEFAULTS, **options}
     coarse = FeedbackCost(prob.family, prob.cost.ts_s, n_theta=int(o["n_theta"]))
     max_gaps = int(o["max_gaps"])
@@ -125,6 +140,7 @@ def fast(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict)
         active &= step >= 1e-4
         if it >= o["prune_after"]:
             active &= fx <= o["prune_ratio"] * fx.min()
+        _report(progress, 0.9 * (it + 1) / int(o["n_iter"]))
     if not o["nm_maxfev"]:
         i = int(np.argmin(fx))
         return SearchOutcome(x[i], float(fx[i]))
@@ -133,10 +149,12 @@ def fast(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict)
         xi, fi = nelder_mead(prob, x[i], int(o["nm_maxfev"]))
         if fi < best_f:
             best_x, best_f = xi, fi
+    _report(progress, 1.0)
     return SearchOutcome(best_x, best_f)
 
 
-def de(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict) -> SearchOutcome:
+def de(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *,
+       progress: ProgressFn | None = None) -> SearchOutcome:
     """Differential evolution over (shape, log gain) (see the module docstring).
 
     ``options`` go to ``scipy.optimize.differential_evolution`` (scipy's defaults otherwise:
@@ -168,9 +186,12 @@ def de(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict) -
     trace: list[tuple[float, float, int]] = []
     t0 = time.perf_counter()
 
+    max_gen = int(opts.get("maxiter", 1000))
+
     def callback(intermediate_result: optimize.OptimizeResult) -> bool:
         t = time.perf_counter() - t0
         trace.append((t, float(intermediate_result.fun), prob.n_evals))
+        _report(progress, len(trace) / max_gen)
         if user_cb is not None and user_cb(intermediate_result):
             return True
         return bool((target is not None and intermediate_result.fun <= target)
@@ -183,7 +204,12 @@ def de(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict) -
     return SearchOutcome(z[:-1], float(res.fun), gain, trace)
 
 
-Search = Callable[[LoopProblem, int, "np.ndarray | None", dict], SearchOutcome]
+class Search(Protocol):
+    """A search strategy: ``search(prob, seed, x_warm, options, progress=None) -> SearchOutcome``."""
+
+    def __call__(self, prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *,
+                 progress: ProgressFn | None = None) -> SearchOutcome: ...
+
 
 #: The search strategies by name (``loopshape(..., method=name)``).
 SEARCHES: dict[str, Search] = {"sobol_nm": sobol_nm, "fast": fast, "de": de}

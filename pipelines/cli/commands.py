@@ -166,8 +166,9 @@ def design_new(
     from workbench.pipelines.config.campaign import DesignOptions
     from workbench.pipelines.stages.design import design as run_design
 
-    result = run_design(state(ctx).store(), family, DesignOptions(spec=spec, structure=structure, seed=seed),
-                        force=force)
+    st = state(ctx)
+    result = run_design(st.store(), family, DesignOptions(spec=spec, structure=structure, seed=seed), force=force,
+                        progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results([result], as_json)
     _exit_for([result])
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 from workbench.pipelines.config.campaign import DesignOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.figures.png import figure_png
-from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory, steps
 
 if TYPE_CHECKING:
     from workbench.datasets import Store
@@ -105,14 +105,28 @@ def _feedback_cost(family, G, ts_s: float) -> tuple[float, float]:
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool = False) -> StageResult:
-    """Design G and F for the family; one store version with bounds, controller, analysis, figures."""
+#: The steps of a design, in order, as its progress lines name them (loop shaping reports its rounds).
+DESIGN_STEPS = ("templates", "bounds", "loop shaping", "prefilter", "check", "figures")
+
+
+def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool = False,
+           progress_factory=None) -> StageResult:
+    """Design G and F for the family; one store version with bounds, controller, analysis, figures.
+
+    ``progress_factory`` (see :mod:`workbench.pipelines.stages.engine`) gets one progress line per
+    step of :data:`DESIGN_STEPS` (loop shaping one per round: its search and its check)."""
     source, inputs = family_source(store, family_ref)
     params = {"family": source, **spec_key(options.spec), "structure": options.structure, "seed": options.seed}
-    return execute(store, STAGE_DEF, params, inputs, lambda: _compute(store, family_ref, options), force=force)
+    return execute(store, STAGE_DEF, params, inputs,
+                   lambda: _compute(store, family_ref, options, progress_factory), force=force)
 
 
-def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts:
+def _compute(store: Store, family_ref: str, options: DesignOptions, progress_factory=None) -> Artefacts:
+    with steps(progress_factory, "design") as step:
+        return _design(store, family_ref, options, step)
+
+
+def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Artefacts:
     import pandas as pd
 
     from workbench.design import CheckGrid, bounds, check, controller_dict, loopshape, prefilter, templates
@@ -122,24 +136,31 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
     spec = load_spec(options.spec)
     timings = {}
     tic = time.perf_counter()
+    step("templates")
     tpl = templates(family, spec.omegas_rad_s)
     timings["templates_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
+    step("bounds")
     bnd = bounds(tpl, spec)
     timings["bounds_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed)
+    step("loop shaping")
+    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed,
+                       progress=lambda name, fraction: step(f"loop shaping {name}", fraction))
     timings["loopshape_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
+    step("prefilter")
     grid = CheckGrid.of(family, spec)  # the family on the dense check grid, once for every check below
     pf = prefilter(family, shaped.G, spec, seed=options.seed, grid=grid)
     timings["prefilter_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
+    step("check")
     # the prefilter's own verification is the dense check of (G, F): not computed twice
     report = pf.check if pf.check is not None else check(family, shaped.G, pf.F, spec, grid=grid)
     g_paper, f_paper = paper_controllers()
     report_paper = check(family, g_paper, f_paper, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
+    step("figures")
     cost, hf = shaped.cost, shaped.hf_gain
     cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
     comparison = pd.DataFrame([

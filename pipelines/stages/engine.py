@@ -13,7 +13,8 @@ touching the store. :func:`execute` does the rest, once for every stage:
 4. publishing (one catalog transaction; a failure discards the draft and nothing is visible).
 
 Stages never import the CLI: progress bars are handed in as a ``progress_factory(description)``
-context manager yielding a ``callback(done, total)`` or ``None`` (:func:`no_progress`).
+context manager yielding a ``callback(done, total)`` or ``None`` (:func:`no_progress`). A stage made
+of several steps reports them through :func:`steps`: one progress line per named step.
 """
 
 from __future__ import annotations
@@ -43,6 +44,58 @@ class ProgressFactory(Protocol):
 def no_progress(_description: str) -> Iterator[None]:
     """The ``progress_factory`` to use when none is given: no bar, the runners get ``None``."""
     yield None
+
+
+StepFn = Callable[[str, float], None]
+
+
+class _Steps:
+    """``step(name, fraction)``: a new progress line (``"<prefix>: <name>"``) when ``name`` changes,
+    the line's bar at ``fraction`` (0 to 1) otherwise; the previous line is completed first."""
+
+    def __init__(self, factory: ProgressFactory | None, prefix: str):
+        self._factory: ProgressFactory = factory or no_progress
+        self._prefix = prefix
+        self._name: str | None = None
+        self._cm: contextlib.AbstractContextManager[ProgressFn | None] | None = None
+        self._cb: ProgressFn | None = None
+        self.names: list[str] = []
+
+    def __call__(self, name: str, fraction: float = 0.0) -> None:
+        if name != self._name:
+            self.close()
+            self._name = name
+            self.names.append(name)
+            log.debug("%s: %s", self._prefix, name)
+            self._cm = self._factory(f"{self._prefix}: {name}")
+            self._cb = self._cm.__enter__()
+        if self._cb is not None:
+            self._cb(min(max(round(100 * fraction), 0), 100), 100)
+
+    def close(self, failed: bool = False) -> None:
+        """End the current line (completed unless ``failed``)."""
+        if self._cm is None:
+            return
+        if self._cb is not None and not failed:
+            self._cb(100, 100)
+        cm, self._cm, self._cb, self._name = self._cm, None, None, None
+        cm.__exit__(None, None, None)
+
+
+@contextlib.contextmanager
+def steps(progress_factory: ProgressFactory | None, prefix: str) -> Iterator[StepFn]:
+    """``with steps(factory, "design") as step: step("templates"); ...; step("loop shaping", 0.4)``.
+
+    Every step gets its own progress line from ``progress_factory`` (none when it is ``None``);
+    a library that reports ``progress(step, fraction)`` can be handed ``step`` (or a wrapper) directly.
+    """
+    tracker = _Steps(progress_factory, prefix)
+    try:
+        yield tracker
+    except BaseException:
+        tracker.close(failed=True)
+        raise
+    tracker.close()
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,8 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
     idn = timed("identify", lambda: identify(store, [r.id for r in acq], campaign.identify,
                                              force="identify" in force))
     summary.results.append(idn)
-    dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force))
+    dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force,
+                                         progress_factory=progress_factory))
     summary.results.append(dsg)
     val = timed("validate", lambda: validate(store, dsg.id, campaign.validate, force="validate" in force,
                                              progress_factory=progress_factory))

@@ -61,8 +61,13 @@ def test_deterministic_for_a_seed():
     kw = {"structure": "pid_lead", "seed": 3, "n_init": 128, "n_starts": 2, "maxfev": 300, "verify": False,
           "n_extra_omega": 4, "min_decay_rate_1_s": 0.0}
     a = loopshape(design_bounds(), paper_family(), paper_spec(), **kw)
-    b = loopshape(design_bounds(), paper_family(), paper_spec(), **kw)
-    assert a.gain == b.gain and a.shape == b.shape
+    calls = []
+    b = loopshape(design_bounds(), paper_family(), paper_spec(), progress=lambda s, f: calls.append((s, f)), **kw)
+    assert a.gain == b.gain and a.shape == b.shape  # reporting progress changes nothing
+    # the steps in order; the search reports the Sobol sample and then each of its 2 starts
+    assert list(dict.fromkeys(s for s, _ in calls)) == ["extra bounds", "round 1: search"]
+    search = [f for s, f in calls if s == "round 1: search"]
+    assert search[0] == 0.0 and search[-1] == 1.0 and search == sorted(search) and len(search) == 4
 
 
 def test_full_design_with_prefilter_meets_time_domain_intent():

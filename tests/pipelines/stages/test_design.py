@@ -29,13 +29,25 @@ def test_design_check_of_the_papers_controller_reports_what_it_finds(tmp_path):
 @pytest.fixture(scope="module")
 def paper_design(tmp_path_factory):
     root = tmp_path_factory.mktemp("store")
-    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "design", "paper"])
+    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "design", "paper"])
     assert res.exit_code == 0, res.output
-    return Store(root), res.stdout.split()[0]
+    return Store(root), res.stdout.split()[0], res.stderr
+
+
+def test_the_design_shows_its_progress_step_by_step(paper_design):
+    from workbench.pipelines.stages.design import DESIGN_STEPS
+
+    _store, _vid, stderr = paper_design
+    lines = [ln for ln in stderr.splitlines() if ln.startswith("design: ")]
+    shown = [ln.split("design: ", 1)[1].rsplit(" ", 3)[0].rstrip("━ ") for ln in lines]
+    steps = [s for s in shown if not s.startswith("loop shaping ")]
+    assert steps == ["templates", "bounds", "loop shaping", "prefilter", "check", "figures"] == list(DESIGN_STEPS)
+    assert "loop shaping round 1: search" in shown and "loop shaping round 1: check" in shown
+    assert all("100/100" in ln for ln in lines)  # every step ran to its end
 
 
 def test_the_engine_redoes_the_papers_design_and_it_passes_the_check(paper_design):
-    store, vid = paper_design
+    store, vid, _stderr = paper_design
     v = store.load(vid)
     assert v.manifest["passed"], v.manifest["failed_specs"]
     check = v.json["check"]
@@ -53,7 +65,7 @@ def test_the_engine_redoes_the_papers_design_and_it_passes_the_check(paper_desig
 
 
 def test_design_check_of_a_designed_controller_passes(paper_design):
-    store, vid = paper_design
+    store, vid, _stderr = paper_design
     res = CliRunner(env=ENV).invoke(app, ["--store", str(store.root), "design", "check", "--controller", vid,
                                           "--json"])
     assert res.exit_code == 0, res.output

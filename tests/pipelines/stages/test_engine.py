@@ -76,3 +76,42 @@ def test_an_aborted_outcome_keeps_the_data_and_says_why(tmp_path):
     calls: list[int] = []
     again = execute(store, STAGE, {"p": 1}, [], lambda: _artefacts(calls))
     assert not again.cached and again.id != res.id and calls == [1]
+
+
+def _recording_factory(lines: list):
+    """A ``progress_factory`` that records each line's description and the (done, total) it saw."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def factory(description):
+        seen: list = []
+        lines.append((description, seen))
+        yield lambda done, total: seen.append((done, total))
+
+    return factory
+
+
+def test_steps_give_one_progress_line_per_named_step_each_completed():
+    from workbench.pipelines.stages.engine import steps
+
+    lines: list = []
+    with steps(_recording_factory(lines), "design") as step:
+        step("templates")
+        step("loop shaping round 1: search", 0.25)
+        step("loop shaping round 1: search", 0.75)
+        step("figures")
+    assert [d for d, _ in lines] == ["design: templates", "design: loop shaping round 1: search", "design: figures"]
+    assert lines[1][1] == [(25, 100), (75, 100), (100, 100)]
+    assert all(seen[-1] == (100, 100) for _, seen in lines)
+    with steps(None, "design") as step:  # no factory: nothing to drive, nothing fails
+        step("templates", 0.5)
+
+
+def test_a_failing_step_is_left_incomplete():
+    from workbench.pipelines.stages.engine import steps
+
+    lines: list = []
+    with pytest.raises(ZeroDivisionError), steps(_recording_factory(lines), "design") as step:
+        step("bounds", 0.5)
+        raise ZeroDivisionError
+    assert lines == [("design: bounds", [(50, 100)])]
