@@ -133,7 +133,8 @@ def identify(
     else:
         if not acquisitions:
             raise PipelineError("give at least one acquisition id (see `workbench ls --stage acquire`)")
-        result = run_identify(store, acquisitions, options, force=force)
+        result = run_identify(store, acquisitions, options, force=force,
+                              progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results([result], as_json)
     _exit_for([result])
 

@@ -21,7 +21,7 @@ from workbench.design import paper
 from workbench.pipelines.config.campaign import IdentifyOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.figures.png import figure_png
-from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, steps
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -82,16 +82,26 @@ def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def identify(store: Store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False) -> StageResult:
-    """Identify every acquisition of ``acq_refs`` and build the family; one store version."""
+def identify(store: Store, acq_refs: list[str], options: IdentifyOptions, *, force: bool = False,
+             progress_factory=None) -> StageResult:
+    """Identify every acquisition of ``acq_refs`` and build the family; one store version.
+
+    ``progress_factory`` (see :mod:`workbench.pipelines.stages.engine`) gets one progress line per
+    step: each experiment (by its label), the joint fit and family, the figures."""
     ids = [store.resolve(r) for r in acq_refs]
     if len(set(ids)) != len(ids):
         raise PipelineError(f"an acquisition is listed twice: {ids}")
     params = {"structure": options.structure, "confidence": options.confidence}
-    return execute(store, STAGE_DEF, params, ids, lambda: _compute(store, ids, options), force=force)
+    return execute(store, STAGE_DEF, params, ids, lambda: _compute(store, ids, options, progress_factory),
+                   force=force)
 
 
-def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefacts:
+def _compute(store: Store, ids: list[str], options: IdentifyOptions, progress_factory=None) -> Artefacts:
+    with steps(progress_factory, "identify") as step:
+        return _identify(store, ids, options, step)
+
+
+def _identify(store: Store, ids: list[str], options: IdentifyOptions, step) -> Artefacts:
     import pandas as pd
 
     from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
@@ -101,6 +111,7 @@ def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefact
     exps.sort(key=lambda e: e[2])  # by stiffness
     models, frfs, extra, consistency = [], [], [], []
     for vid, label, _k, u, y, ts_s, (period, omega_max) in exps:
+        step(f"experiment {label}")
         m = fit_p2(u, y, ts_s, structure="P2", label=label)
         f = frf_prbs(u, y, ts_s, period, discard_periods=1, max_omega_rad_s=omega_max, label=label)
         c = check_consistency(m, f)
@@ -118,6 +129,7 @@ def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefact
             extra.append(fit_p2(u, y, ts_s, structure=options.structure, label=label))
         log.info("identify %s: K %.0f N/duty, T1 %.3f s, T2 %.2f s, fit %.1f %%", label, m.k, m.t1_s, m.t2_s,
                  m.fit_percent)
+    step("joint fit and family")
     family = Family.from_models(models, labels=[e[1] for e in exps], stiffness_n_per_m=[e[2] for e in exps],
                                 frfs=frfs, confidence=options.confidence, std_kind="robust")
     joint = fit_joint([(e[3], e[4]) for e in exps], exps[0][5], structure="P2", label="joint") if len(exps) > 1 \
@@ -140,6 +152,7 @@ def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefact
     if extra:
         art.table("structure_" + options.structure, _models_df(extra), units={})
     art.json["family"] = fam
+    step("figures")
     for (_vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
         name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
         fig = plot_fit(m, u, y, title=f"{label}: measured and simulated force (P2, fit {m.fit_percent:.1f} %)")

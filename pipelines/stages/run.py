@@ -105,7 +105,7 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
         raise PipelineError(f"acquisition {bad[0].id} is {bad[0].status} ({bad[0].reason}); "
                             "fix the rig or the plan and run again")
     idn = timed("identify", lambda: identify(store, [r.id for r in acq], campaign.identify,
-                                             force="identify" in force))
+                                             force="identify" in force, progress_factory=progress_factory))
     summary.results.append(idn)
     dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force,
                                          progress_factory=progress_factory))

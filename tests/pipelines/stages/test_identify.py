@@ -29,13 +29,22 @@ def paper_identification(tmp_path_factory):
     assert acq.exit_code == 0, acq.output
     ids = [line.split()[0] for line in acq.stdout.splitlines()]
     assert len(ids) == 3
-    idn = runner.invoke(app, ["--store", str(root), "-q", "identify", *ids])
+    idn = runner.invoke(app, ["--store", str(root), "identify", *ids])
     assert idn.exit_code == 0, idn.output
-    return Store(root), idn.stdout.split()[0]
+    return Store(root), idn.stdout.split()[0], idn.stderr
+
+
+def test_the_identification_shows_its_progress_step_by_step(paper_identification):
+    store, vid, stderr = paper_identification
+    labels = list(store.load(vid).tables["models"].sort_values("stiffness_n_per_m")["label"])
+    lines = [ln for ln in stderr.splitlines() if ln.startswith("identify: ")]
+    shown = [ln.split("identify: ", 1)[1].rsplit(" ", 3)[0].rstrip("━ ") for ln in lines]
+    assert shown == [f"experiment {label}" for label in labels] + ["joint fit and family", "figures"]
+    assert all("100/100" in ln for ln in lines)
 
 
 def test_paper_ranges_reproduced(paper_identification):
-    store, vid = paper_identification
+    store, vid, _stderr = paper_identification
     v = store.load(vid)
     models = v.tables["models"].sort_values("stiffness_n_per_m")
     k1 = paper.plant_gain_si_to_paper(models["k"].to_numpy())
@@ -52,7 +61,7 @@ def test_paper_ranges_reproduced(paper_identification):
 
 
 def test_family_and_frf_artefacts(paper_identification):
-    store, vid = paper_identification
+    store, vid, _stderr = paper_identification
     v = store.load(vid)
     fam = v.json["family"]
     env = fam["envelope"]
