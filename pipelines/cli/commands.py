@@ -133,7 +133,8 @@ def identify(
     else:
         if not acquisitions:
             raise PipelineError("give at least one acquisition id (see `workbench ls --stage acquire`)")
-        result = run_identify(store, acquisitions, options, force=force)
+        result = run_identify(store, acquisitions, options, force=force,
+                              progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results([result], as_json)
     _exit_for([result])
 
@@ -166,8 +167,9 @@ def design_new(
     from workbench.pipelines.config.campaign import DesignOptions
     from workbench.pipelines.stages.design import design as run_design
 
-    result = run_design(state(ctx).store(), family, DesignOptions(spec=spec, structure=structure, seed=seed),
-                        force=force)
+    st = state(ctx)
+    result = run_design(st.store(), family, DesignOptions(spec=spec, structure=structure, seed=seed), force=force,
+                        progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results([result], as_json)
     _exit_for([result])
 
@@ -296,11 +298,16 @@ def report(
     version: str = typer.Argument(..., help="Any version id (prefix, tag): the report covers its lineage."),
     out: Path = typer.Option(None, "--out", help="Folder to export the HTML into (default STORE/reports)."),
     force: bool = typer.Option(False, "--force", help="Rebuild even when cached."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report version and the HTML path as JSON."),
 ) -> None:
     """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
     from workbench.pipelines.stages.report import build_report
 
-    result, path = build_report(state(ctx).store(create=False), version, force=force, out_dir=out)
+    store = state(ctx).store(create=False)
+    result, path = build_report(store, version, force=force, out_dir=out)
+    if as_json:
+        emit_json({**dataclasses.asdict(result), "of": store.resolve(version), "path": str(path)})
+        return
     typer.echo(f"{result.id}\t{path}")
 
 

@@ -38,10 +38,11 @@ def figure_png(fig, dpi: int = 100) -> bytes:
     return _figure_png(fig, dpi=dpi, tight=False)
 
 STAGE = "report"
-ORDER = ("acquire", "identify", "design", "validate", "energy")
+ORDER = ("acquire", "identify", "identify_import", "design", "validate", "energy")
 TITLES = {
     "acquire": "Experiments (PRBS acquisition)",
     "identify": "Identification: process models, uncertainty and the plant family",
+    "identify_import": "Models identified from an imported record",
     "design": "QFT design: templates, bounds, loop, prefilter and verification",
     "validate": "Validation on set-point ladders: QFT against the baselines",
     "energy": "Energy: hybrid actuator against a valve-controlled system",
