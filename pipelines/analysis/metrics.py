@@ -56,7 +56,7 @@ def envelope_responses(tl, tu, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, envelope_check: bool = False,
               base: dict | None = None, min_transit_s: list[float] | None = None,
-              settle_s: float = DEFAULT_SETTLE_S) -> list[dict]:
+              settle_s: float = DEFAULT_SETTLE_S, envelope=None) -> list[dict]:
     """One dict per step of ``steps`` = [(start sample, from N, to N), ...] in recording ``rec``.
 
     ``min_transit_s[i]`` is the shortest time in which the actuator can bring the force from the
@@ -66,6 +66,9 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
     its duration; if the response indeed did not settle, the step is slew-limited: its metrics are
     reported with the reason and it is not counted as a failure. A step that settled, or whose duty
     saturated only for part of the transit, is counted.
+
+    ``envelope(t_s) -> (yl, yu)`` gives the unit step responses of Tl and Tu on ``t_s``
+    (default :func:`envelope_responses` of ``tl`` and ``tu``; a sweep passes precomputed ones).
     """
     force = np.asarray(rec["force_n"], dtype=float)
     duty = np.asarray(rec["duty"], dtype=float)
@@ -126,10 +129,11 @@ def step_rows(rec, steps, *, ts_s: float, limits: Limits, tl=None, tu=None, enve
             "limited": limited,
             "limit_reason": "; ".join(reasons),
         })
-        env_checked = bool(envelope_check and tl is not None and tu is not None and not limited)
+        have_envelope = envelope is not None or (tl is not None and tu is not None)
+        env_checked = bool(envelope_check and have_envelope and not limited)
         inside, worst = None, float("nan")
         if env_checked:
-            yl, yu = envelope_responses(tl, tu, t)
+            yl, yu = envelope(t) if envelope is not None else envelope_responses(tl, tu, t)
             lo = r_from + step_n * np.minimum(yl, yu) if step_n > 0 else r_from + step_n * np.maximum(yl, yu)
             hi = r_from + step_n * np.maximum(yl, yu) if step_n > 0 else r_from + step_n * np.minimum(yl, yu)
             # the same positive averaging kernel on the response and on both bounds: lo <= y <= hi

@@ -167,4 +167,4 @@ def main() -> None:
 
 
 # Commands live in their own modules; importing them registers them on ``app``.
-from workbench.pipelines.cli import commands, store_commands  # noqa: E402,F401
+from workbench.pipelines.cli import commands, store_commands, sweep_command  # noqa: E402,F401

@@ -15,4 +15,5 @@ STAGE_PREFIXES: dict[str, str] = {
     "identify": "idn",
     "design": "dsg",
     "validate": "val",
+    "sweep": "swp",
 }

@@ -1,0 +1,428 @@
+"""The sweep stage: Monte-Carlo validation of controllers over a sample of rig physics, on Dask.
+
+A :class:`~workbench.pipelines.config.sweep.SweepDef` gives the controllers, scenarios and the
+distributions of the rig's parameters. The client draws every sample (parameters and a noise seed
+per sample), cuts the samples into chunks and submits one task per chunk to Dask distributed: a
+``LocalCluster`` (one single-threaded worker process per core by default) or the cluster of a
+given scheduler address. A task is the pure function :func:`run_chunk` — the chunk's samples in,
+one metrics row per (sample, scenario, controller) out — which runs all of the chunk's closed
+loops in one :func:`workbench.rig.run_closed_loop_batch` call. Dask does the scheduling, the
+retries of a failed task and the recomputation of the tasks of a lost worker; nothing here queues
+or retries by hand.
+
+Each chunk is content-addressed: its key is the sha256 of its samples, everything the runs share
+(controllers, scenarios, judging spec, rig defaults) and the stage's code version. A finished
+chunk is written by the client (workers only return data) to ``<store>/cache/sweep-chunks/<key>.parquet``,
+so a sweep that was killed recomputes only the chunks that are missing. When all are there, the
+parts become one ``sweep`` version: ``runs-NNNNN.parquet`` (the partitioned dataset, one part per
+chunk in sample order, every sample's parameters in each row; ``pandas.read_parquet`` or
+``dask.dataframe.read_parquet`` of the part paths opens it) and the statistics tables
+``pass_rates``, ``worst_runs`` and ``sensitivity`` (:mod:`workbench.pipelines.analysis.robustness`).
+Results depend on neither the number of workers nor the chunk size (seeds are per sample).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from workbench.pipelines.config.scenarios import Scenario
+from workbench.pipelines.config.sweep import BASELINE_CONTROLLERS, EXTRA_QUANTITIES, SweepDef
+from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, no_progress
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from workbench.datasets import Store
+    from workbench.rig import ControllerStateSpace
+
+log = logging.getLogger(__name__)
+
+STAGE = "sweep"
+STAGE_DEF = Stage(STAGE, __name__)
+DEFAULT_CHUNK = 25
+#: Dask retries of a chunk whose task raised (a lost worker's tasks are recomputed by Dask anyway).
+CHUNK_RETRIES = 2
+CACHE_DIR = Path("cache") / "sweep-chunks"
+
+
+@dataclass(frozen=True)
+class Judge:
+    """What every run is judged against (the resolved spec)."""
+
+    overshoot_max: float
+    sse_max: float
+    settle_s: float
+    #: unit step responses of Tl and Tu per scenario name (scenarios with ``envelope_check``)
+    envelopes: tuple[tuple[str, np.ndarray, np.ndarray], ...] = ()
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class SweepCommon:
+    """Everything the chunks of one sweep share (shipped to the workers with each task)."""
+
+    base_params: dict[str, float]
+    controllers: tuple[tuple[str, ControllerStateSpace], ...]
+    scenarios: tuple[Scenario, ...]
+    judge: Judge
+    param_names: tuple[str, ...]
+
+    def digest(self) -> str:
+        return hashlib.sha256(_canonical(self).encode()).hexdigest()
+
+
+def _plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, np.ndarray):
+        return {"dtype": str(obj.dtype), "shape": list(obj.shape), "data": obj.ravel().tolist()}
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, tuple | list):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _canonical(obj: Any) -> str:
+    # floats as repr (exact round trip): equal inputs give equal text, different inputs differ
+    return json.dumps(_plain(obj), sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+def chunk_key(common_digest: str, code_version: str, samples: pd.DataFrame) -> str:
+    """The content address of a chunk: its samples, the shared inputs and the code version."""
+    rows = {c: samples[c].tolist() for c in samples.columns}
+    text = _canonical({"code_version": code_version, "common": common_digest, "samples": rows})
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+# --- the task ---------------------------------------------------------------------------------
+
+def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
+    """The runs of one chunk: one row per (sample, scenario, controller), in that order.
+
+    Pure: the result is a function of the arguments only (each sample's noise seed is in
+    ``samples``). Runs single-threaded (Dask gives each worker thread one chunk).
+    """
+    import numba
+    import pandas as pd
+
+    from workbench.pipelines.analysis.metrics import Limits
+    from workbench.pipelines.analysis.robustness import run_row
+    from workbench.pipelines.stages.validate import min_transit_time_s, scenario_limits
+    from workbench.rig import LoopCase, RigParams, run_closed_loop_batch
+
+    numba.set_num_threads(1)
+    base = RigParams.from_dict(common.base_params)
+    fields = [n for n in common.param_names if n not in EXTRA_QUANTITIES]
+    envelopes = {name: (yl, yu) for name, yl, yu in common.judge.envelopes}
+    cases: list[LoopCase] = []
+    meta: list[tuple[dict[str, Any], Scenario, str, Any]] = []
+    for row in samples.to_dict(orient="records"):
+        over = {f: float(row[f]) for f in fields}
+        params = dataclasses.replace(base, **over)
+        delay = int(row.get("compute_delay_samples", 0))
+        for sc in common.scenarios:
+            rig_params = params if "stiffness_n_per_m" in over else dataclasses.replace(
+                params, stiffness_n_per_m=sc.stiffness_n_per_m)
+            r, steps = sc.setpoint(rig_params.ts_s)
+            transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
+            limits = Limits(duty_min=rig_params.duty_min, duty_max=rig_params.duty_max,
+                            relief_pressure_pa=rig_params.relief_pressure_pa, stroke_m=rig_params.stroke_m,
+                            overshoot_max=common.judge.overshoot_max, sse_max=common.judge.sse_max)
+            for name, ss in common.controllers:
+                cases.append(LoopCase(params=rig_params, controller=ss, setpoint_n=r, preload_n=sc.preload_n,
+                                      seed=int(row["seed"]), noise=sc.noise, compute_delay_samples=delay,
+                                      limits=scenario_limits(sc, rig_params)))
+                base_row = {"sample": int(row["sample"]), "seed": int(row["seed"]),
+                            **{n: row[n] for n in common.param_names},
+                            "stiffness_n_per_m": rig_params.stiffness_n_per_m,
+                            "compute_delay_samples": delay, "scenario": sc.name, "controller": name}
+                meta.append((base_row, sc, name, (steps, transit, limits)))
+    recs = run_closed_loop_batch(cases)
+    out = []
+    for rec, (base_row, sc, _name, (steps, transit, limits)) in zip(recs, meta, strict=True):
+        env = envelopes.get(sc.name)
+        env_fn = None if env is None else _prefix_envelope(env[0], env[1])
+        out.append({**base_row, **run_row(rec, steps, ts_s=base.ts_s, limits=limits, settle_s=common.judge.settle_s,
+                                          min_transit_s=transit, envelope_check=sc.envelope_check,
+                                          envelope=env_fn)})
+    return pd.DataFrame(out)
+
+
+def _prefix_envelope(yl: np.ndarray, yu: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    def envelope(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(t_s)
+        if n > len(yl):
+            raise PipelineError(f"envelope of {len(yl)} samples asked for {n}")
+        return yl[:n], yu[:n]
+
+    return envelope
+
+
+# --- resolving the sweep ------------------------------------------------------------------------
+
+def _controllers(store: Store, sweep: SweepDef, ts_s: float, duty: tuple[float, float]):
+    from workbench.pipelines.stages.validate import controller_factories, controller_from_dict
+    from workbench.rig import ControllerStateSpace
+
+    out: list[tuple[str, ControllerStateSpace]] = []
+    designs: list[tuple[str, Any]] = []
+    refs = sweep.design_refs
+    for ref in refs:
+        design_id = store.resolve(ref)
+        info = store.show(design_id)
+        if info["stage"] != "design" or "controller.json" not in {a["name"] for a in info["artefacts"]}:
+            raise PipelineError(f"controller {ref!r} is {design_id}, a {info['stage']} version; a sweep's "
+                                f"controllers are design versions or one of {', '.join(BASELINE_CONTROLLERS)}")
+        designs.append((design_id, store.load(design_id)))
+    baselines = tuple(c for c in sweep.controllers if c in BASELINE_CONTROLLERS)
+    factories = controller_factories(None, baselines, ts_s, duty)
+    for c in sweep.controllers:
+        if c in BASELINE_CONTROLLERS:
+            ctrl = factories[c]()
+            name = c
+        else:
+            design_id, version = designs[refs.index(c)]
+            ctrl = controller_from_dict(version.json["controller"], duty_limits=duty)
+            name = "qft" if len(refs) == 1 else design_id
+        out.append((name, ControllerStateSpace.from_mapping(ctrl.to_state_space())))
+    return tuple(out), designs
+
+
+def _judge(sweep: SweepDef, designs, ts_s: float) -> Judge:
+    from workbench.design import Spec
+    from workbench.design.paper import paper_spec
+    from workbench.pipelines.analysis.metrics import DEFAULT_SETTLE_S, envelope_responses
+
+    src = sweep.spec.source
+    if src == "design":
+        if not designs:
+            raise PipelineError("spec.source = 'design' needs a design controller; give spec.source = 'paper' "
+                                "or a spec TOML")
+        spec = Spec.from_dict(designs[0][1].json["spec"])
+        where = f"design {designs[0][0]}"
+    elif src == "paper":
+        spec, where = paper_spec(ts_s), "paper"
+    else:
+        if not Path(src).is_file():
+            raise PipelineError(f"spec.source: no such file {src!r}")
+        spec, where = Spec.from_toml(Path(src)), src
+    tr = spec.tracking
+    overshoot = sweep.spec.overshoot_max or (tr.overshoot_max if tr and tr.overshoot_max else 0.10)
+    sse = sweep.spec.steady_state_error_max or (tr.steady_state_error_max if tr and tr.steady_state_error_max
+                                                else 0.01)
+    settle = sweep.spec.settling_time_s or (tr.settling_time_s if tr and tr.settling_time_s else DEFAULT_SETTLE_S)
+    envelopes = []
+    if tr is not None:
+        for sc in sweep.scenarios:
+            if sc.envelope_check:
+                n = int(round(sc.step_duration_s / ts_s)) + 1
+                yl, yu = envelope_responses(tr.tl(), tr.tu(), np.arange(n) * ts_s)
+                envelopes.append((sc.name, yl, yu))
+    return Judge(overshoot_max=float(overshoot), sse_max=float(sse), settle_s=float(settle),
+                 envelopes=tuple(envelopes), source=where)
+
+
+# --- the cluster --------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ClusterOptions:
+    """Where the chunks run: a ``LocalCluster`` of ``n_workers`` processes (default one per core)
+    or the cluster of ``scheduler`` (``tcp://HOST:PORT``)."""
+
+    scheduler: str | None = None
+    n_workers: int | None = None
+    chunk_size: int = DEFAULT_CHUNK
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.chunk_size, int) or self.chunk_size < 1:
+            raise PipelineError(f"chunk size must be an integer >= 1, got {self.chunk_size!r}")
+        if self.n_workers is not None and (not isinstance(self.n_workers, int) or self.n_workers < 1):
+            raise PipelineError(f"workers must be an integer >= 1, got {self.n_workers!r}")
+        if self.scheduler is not None and self.n_workers is not None:
+            raise PipelineError("give either a scheduler address or a number of local workers, not both")
+
+
+class _client:
+    """``with _client(options) as client``: a Dask client on a LocalCluster or a given scheduler."""
+
+    def __init__(self, options: ClusterOptions) -> None:
+        self.options = options
+        self.cluster: Any = None
+        self.client: Any = None
+
+    def __enter__(self) -> Any:
+        from distributed import Client, LocalCluster
+
+        o = self.options
+        try:
+            if o.scheduler is None:
+                n = o.n_workers or (os.cpu_count() or 1)
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            host="127.0.0.1", dashboard_address=None)
+                self.client = Client(self.cluster)
+            else:
+                self.client = Client(o.scheduler, timeout="30s")
+        except OSError as exc:
+            self.__exit__(None, None, None)
+            raise PipelineError(f"cannot reach the Dask scheduler {o.scheduler}: {exc}") from exc
+        return self.client
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _chunks(samples: pd.DataFrame, size: int) -> Iterator[pd.DataFrame]:
+    for start in range(0, len(samples), size):
+        yield samples.iloc[start:start + size].reset_index(drop=True)
+
+
+def _write_atomic(df: pd.DataFrame, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+@dataclass
+class ChunkStats:
+    """How a run of the sweep went: chunks found in the chunk cache and chunks computed."""
+
+    cached: int = 0
+    computed: int = 0
+
+
+def run_chunks(common: SweepCommon, samples: pd.DataFrame, *, cache_dir: Path, code_version: str,
+               options: ClusterOptions, progress: Callable[[int, int], None] | None = None,
+               stats: ChunkStats | None = None) -> list[Path]:
+    """Every chunk's parquet part (cached ones reused, missing ones computed on Dask), in order."""
+
+    runs_per_sample = len(common.controllers) * len(common.scenarios)
+    total = len(samples) * runs_per_sample
+    digest = common.digest()
+    parts: list[Path] = []
+    todo: dict[str, tuple[pd.DataFrame, Path]] = {}
+    done = 0
+    for chunk in _chunks(samples, options.chunk_size):
+        key = chunk_key(digest, code_version, chunk)
+        path = cache_dir / f"{key}.parquet"
+        parts.append(path)
+        if path.is_file():
+            done += len(chunk) * runs_per_sample
+        else:
+            todo[f"sweep-chunk-{key}"] = (chunk, path)
+    stats = stats if stats is not None else ChunkStats()
+    stats.cached = len(parts) - len(todo)
+    log.info("sweep: %d chunks, %d in the chunk cache, %d to run", len(parts), stats.cached, len(todo))
+    if progress:
+        progress(done, total)
+    if not todo:
+        return parts
+    from distributed import as_completed
+
+    with _client(options) as client:
+        keys = list(todo)
+        futures = client.map(run_chunk, [common] * len(keys), [todo[k][0] for k in keys], key=keys,
+                             retries=CHUNK_RETRIES, pure=False)
+        try:
+            for fut in as_completed(futures):
+                df = fut.result()
+                chunk, path = todo[fut.key]
+                if len(df) != len(chunk) * runs_per_sample:
+                    raise PipelineError(f"chunk {fut.key} returned {len(df)} runs, expected "
+                                        f"{len(chunk) * runs_per_sample}")
+                _write_atomic(df, path)
+                stats.computed += 1
+                done += len(df)
+                if progress:
+                    progress(done, total)
+        except BaseException:
+            client.cancel(futures)  # Ctrl-C or a chunk that failed after its retries: stop the rest
+            raise
+    return parts
+
+
+def load_runs(version: Any) -> pd.DataFrame:
+    """The runs table of a sweep version (its ``runs-*`` parts, concatenated in order)."""
+    import pandas as pd
+
+    names = sorted(n for n in version.tables if n.startswith("runs-"))
+    return pd.concat([version.tables[n] for n in names], ignore_index=True)
+
+
+def sweep(store: Store, definition: SweepDef, options: ClusterOptions | None = None, *, force: bool = False,
+          progress_factory=None, stats: ChunkStats | None = None) -> StageResult:
+    """Run (or find in the cache) the sweep ``definition``; one ``sweep`` version with the runs and
+    the statistics. ``options`` (cluster, chunk size) change where it runs, never its results."""
+    from workbench.pipelines.stages.acquire import load_rig_params
+
+    options = options or ClusterOptions()
+    base = load_rig_params("")
+    duty = (base.duty_min, base.duty_max)
+    controllers, designs = _controllers(store, definition, base.ts_s, duty)
+    judge = _judge(definition, designs, base.ts_s)
+    samples = definition.samples_table(base)  # refuses an invalid sample before anything runs
+    param_names = tuple(c for c in samples.columns if c not in ("sample", "seed"))
+    common = SweepCommon(base_params=base.to_dict(), controllers=controllers, scenarios=definition.scenarios,
+                         judge=judge, param_names=param_names)
+    params = {"sweep": definition.to_dict(), "rig_params": base.digest(),
+              "judge": {"overshoot_max": judge.overshoot_max, "sse_max": judge.sse_max,
+                        "settle_s": judge.settle_s, "source": judge.source,
+                        "envelopes": hashlib.sha256(_canonical(judge.envelopes).encode()).hexdigest()}}
+    inputs = [d for d, _ in designs]
+    cache_dir = store.root / CACHE_DIR
+
+    def compute() -> Artefacts:
+        cv = STAGE_DEF.code_version()
+        with (progress_factory or no_progress)(f"sweep {definition.name}") as cb:
+            parts = run_chunks(common, samples, cache_dir=cache_dir, code_version=cv, options=options,
+                               progress=cb, stats=stats)
+        return _artefacts(definition, common, parts)
+
+    result = execute(store, STAGE_DEF, params, inputs, compute, force=force, label=definition.name)
+    return result
+
+
+def _artefacts(definition: SweepDef, common: SweepCommon, parts: Sequence[Path]) -> Artefacts:
+    import pandas as pd
+
+    from workbench.pipelines.analysis.robustness import pass_rates, sensitivity, worst_runs
+
+    runs = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+
+    def write_parts(d: Any) -> None:
+        for i, p in enumerate(parts):
+            d.add_file(f"runs-{i:05d}.parquet", p)
+
+    art = Artefacts(writers=[write_parts])
+    names = list(common.param_names)
+    rates = pass_rates(runs)
+    art.table("pass_rates", rates)
+    art.table("worst_runs", worst_runs(runs, names))
+    art.table("sensitivity", sensitivity(runs, names))
+    overall = rates[rates["spec"] == "all"]
+    art.json["summary"] = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                            for k, v in r.items()} for r in overall.to_dict(orient="records")]
+    art.manifest.update({
+        "sweep": definition.name, "samples": definition.samples, "sampler": definition.sampler,
+        "controllers": [n for n, _ in common.controllers], "scenarios": [s.name for s in common.scenarios],
+        "runs": int(len(runs)), "parts": len(parts), "spec_source": common.judge.source,
+        "parameters": names, "report_tables": ["pass_rates", "worst_runs", "sensitivity"],
+    })
+    return art
