@@ -13,7 +13,9 @@ five specs:
 * ``safety``: the run was not stopped by the safety supervisor (nor diverged).
 
 Steps the actuator cannot physically complete (slew-limited, relief valve, end of stroke) are
-reported as ``n_limited`` and not counted, as in validation. A run stopped early is judged on the
+reported as ``n_limited`` and not counted, as in validation. A rig that has no steady state at
+the scenario's preload cannot run at all: its rows are ``feasible = False`` and left out of the
+statistics (counted as ``infeasible``). A run stopped early is judged on the
 steps it ran and fails ``safety``; ``passed`` is all five.
 
 :func:`pass_rates` gives, per controller and scenario, the fraction of runs meeting each spec
@@ -74,7 +76,19 @@ def run_row(rec: Any, steps: Sequence[tuple[int, float, float]], *, ts_s: float,
         "ok_safety": not aborted,
     }
     out["passed"] = all(out[f"ok_{s}"] for s in SPECS)
+    out["feasible"] = True
     return out
+
+
+def infeasible_row(n_steps: int, reason: str) -> dict[str, Any]:
+    """The row of a run that could not start: the rig has no steady state at the scenario's preload
+    (e.g. too soft a spring or too leaky a pump). Counted apart (``feasible`` False), never as a
+    controller's pass or failure."""
+    nan = math.nan
+    return {"n_steps": n_steps, "n_steps_run": 0, "n_limited": 0, "overshoot_worst": nan,
+            "settling_time_worst_s": nan, "sse_rel_worst": nan, "envelope_excess_worst_n": nan,
+            "iae_n_s": nan, "peak_pressure_pa": nan, "energy_j": nan, "aborted": f"no start: {reason}",
+            **{f"ok_{s}": False for s in SPECS}, "passed": False, "feasible": False}
 
 
 def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -94,14 +108,15 @@ def pass_rates(runs: pd.DataFrame) -> pd.DataFrame:
     import pandas as pd
 
     rows = []
-    for (controller, scenario), g in runs.groupby(["controller", "scenario"], sort=True):
+    for (controller, scenario), g_all in runs.groupby(["controller", "scenario"], sort=True):
+        g = g_all[g_all["feasible"]]
         n = int(len(g))
         for spec in (*SPECS, "all"):
             col = "passed" if spec == "all" else f"ok_{spec}"
             k = int(g[col].sum())
             lo, hi = wilson_interval(k, n)
             rows.append({"controller": controller, "scenario": scenario, "spec": spec, "runs": n, "passed": k,
-                         "pass_rate": k / n, "ci_low": lo, "ci_high": hi, "violation_probability": 1 - k / n,
+                         "infeasible": int(len(g_all) - n), "pass_rate": k / n if n else math.nan, "ci_low": lo, "ci_high": hi, "violation_probability": 1 - k / n if n else math.nan,
                          "violation_ci_low": 1 - hi, "violation_ci_high": 1 - lo})
     return pd.DataFrame(rows)
 
@@ -119,6 +134,7 @@ def worst_runs(runs: pd.DataFrame, param_names: Sequence[str], n: int = 5) -> pd
     reproducible on a rig built from them)."""
     import pandas as pd
 
+    runs = runs[runs["feasible"]]
     sev = _severity(runs)
     keep = ["controller", "scenario", "sample", "seed", *param_names, "passed", "aborted", "overshoot_worst",
             "settling_time_worst_s", "sse_rel_worst", "envelope_excess_worst_n",
@@ -140,7 +156,7 @@ def sensitivity(runs: pd.DataFrame, param_names: Sequence[str]) -> pd.DataFrame:
     from scipy import stats
 
     rows = []
-    for (controller, scenario), g in runs.groupby(["controller", "scenario"], sort=True):
+    for (controller, scenario), g in runs[runs["feasible"]].groupby(["controller", "scenario"], sort=True):
         for spec in (*SPECS, "all"):
             col = "passed" if spec == "all" else f"ok_{spec}"
             fail = (~g[col].astype(bool)).astype(float).to_numpy()

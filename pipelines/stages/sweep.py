@@ -120,15 +120,16 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
     import pandas as pd
 
     from workbench.pipelines.analysis.metrics import Limits
-    from workbench.pipelines.analysis.robustness import run_row
+    from workbench.pipelines.analysis.robustness import infeasible_row, run_row
     from workbench.pipelines.stages.validate import min_transit_time_s, scenario_limits
-    from workbench.rig import LoopCase, RigParams, run_closed_loop_batch
+    from workbench.rig import LoopCase, RigError, RigParams, run_closed_loop_batch
 
     numba.set_num_threads(1)
     base = RigParams.from_dict(common.base_params)
     fields = [n for n in common.param_names if n not in EXTRA_QUANTITIES]
     envelopes = {name: (yl, yu) for name, yl, yu in common.judge.envelopes}
     cases: list[LoopCase] = []
+    infeasible: list[dict[str, Any]] = []
     meta: list[tuple[dict[str, Any], Scenario, str, Any]] = []
     for row in samples.to_dict(orient="records"):
         over = {f: float(row[f]) for f in fields}
@@ -138,7 +139,17 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
             rig_params = params if "stiffness_n_per_m" in over else dataclasses.replace(
                 params, stiffness_n_per_m=sc.stiffness_n_per_m)
             r, steps = sc.setpoint(rig_params.ts_s)
-            transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
+            base_row = {"sample": int(row["sample"]), "seed": int(row["seed"]),
+                        **{n: row[n] for n in common.param_names},
+                        "stiffness_n_per_m": rig_params.stiffness_n_per_m, "compute_delay_samples": delay,
+                        "scenario": sc.name}
+            try:
+                # a transit longer than the step makes it slew-limited whatever its length: search only that far
+                transit = [min_transit_time_s(rig_params, a, b, sc.step_duration_s) for _, a, b in steps]
+            except RigError as exc:  # this rig cannot hold the scenario's preload: no run is possible
+                infeasible.extend({**base_row, "controller": name, **infeasible_row(len(steps), str(exc))}
+                                  for name, _ in common.controllers)
+                continue
             limits = Limits(duty_min=rig_params.duty_min, duty_max=rig_params.duty_max,
                             relief_pressure_pa=rig_params.relief_pressure_pa, stroke_m=rig_params.stroke_m,
                             overshoot_max=common.judge.overshoot_max, sse_max=common.judge.sse_max)
@@ -146,19 +157,18 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
                 cases.append(LoopCase(params=rig_params, controller=ss, setpoint_n=r, preload_n=sc.preload_n,
                                       seed=int(row["seed"]), noise=sc.noise, compute_delay_samples=delay,
                                       limits=scenario_limits(sc, rig_params)))
-                base_row = {"sample": int(row["sample"]), "seed": int(row["seed"]),
-                            **{n: row[n] for n in common.param_names},
-                            "stiffness_n_per_m": rig_params.stiffness_n_per_m,
-                            "compute_delay_samples": delay, "scenario": sc.name, "controller": name}
-                meta.append((base_row, sc, name, (steps, transit, limits)))
+                meta.append(({**base_row, "controller": name}, sc, name, (steps, transit, limits)))
     recs = run_closed_loop_batch(cases)
-    out = []
+    out = list(infeasible)
     for rec, (base_row, sc, _name, (steps, transit, limits)) in zip(recs, meta, strict=True):
         env = envelopes.get(sc.name)
         env_fn = None if env is None else _prefix_envelope(env[0], env[1])
         out.append({**base_row, **run_row(rec, steps, ts_s=base.ts_s, limits=limits, settle_s=common.judge.settle_s,
                                           min_transit_s=transit, envelope_check=sc.envelope_check,
                                           envelope=env_fn)})
+    order = {name: i for i, (name, _) in enumerate(common.controllers)}
+    scen = {sc.name: i for i, sc in enumerate(common.scenarios)}
+    out.sort(key=lambda r: (r["sample"], scen[r["scenario"]], order[r["controller"]]))
     return pd.DataFrame(out)
 
 

@@ -1,0 +1,69 @@
+"""Robustness statistics: Wilson intervals, pass rates, worst runs, sensitivity ranking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from workbench.pipelines.analysis.robustness import (
+    SPECS,
+    pass_rates,
+    sensitivity,
+    wilson_interval,
+    worst_runs,
+)
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (3, 10), (10, 10), (187, 200), (1, 1000)])
+def test_wilson_interval_matches_scipy(k, n):
+    ref = stats.binomtest(k, n).proportion_ci(0.95, method="wilson")
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(ref.low, abs=1e-12) and hi == pytest.approx(ref.high, abs=1e-12)
+
+
+def test_wilson_textbook_zero_successes():
+    # k = 0: the upper end is z^2 / (n + z^2)
+    z = 1.959963984540054
+    assert wilson_interval(0, 10)[1] == pytest.approx(z * z / (10 + z * z), rel=1e-12)
+
+
+def _runs(n=400, seed=1):
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(20e3, 90e3, n)
+    m = rng.uniform(5, 15, n)
+    df = pd.DataFrame({"controller": "c", "scenario": "s", "sample": np.arange(n), "seed": np.arange(n), "feasible": True,
+                       "stiffness_n_per_m": k, "moving_mass_kg": m, "aborted": "",
+                       "overshoot_worst": (k < 40e3) * 0.2, "settling_time_worst_s": 1.0,
+                       "sse_rel_worst": 0.001, "envelope_excess_worst_n": 0.0})
+    for s in SPECS:
+        df[f"ok_{s}"] = True
+    df["ok_overshoot"] = k >= 40e3  # overshoot fails exactly at low stiffness
+    df["passed"] = df["ok_overshoot"]
+    return df
+
+
+def test_pass_rates_count_and_interval():
+    runs = _runs()
+    rates = pass_rates(runs).set_index("spec")
+    k = int(runs["ok_overshoot"].sum())
+    assert rates.loc["overshoot", "passed"] == k and rates.loc["overshoot", "runs"] == 400
+    assert rates.loc["safety", "pass_rate"] == 1.0
+    assert rates.loc["all", "ci_low"] < k / 400 < rates.loc["all", "ci_high"]
+    assert rates.loc["all", "violation_probability"] == pytest.approx(1 - k / 400)
+
+
+def test_sensitivity_ranks_the_parameter_that_decides_the_failure_first():
+    sens = sensitivity(_runs(), ["stiffness_n_per_m", "moving_mass_kg"])
+    over = sens[sens["spec"] == "overshoot"].set_index("parameter")
+    assert over.loc["stiffness_n_per_m", "rank"] == 1
+    assert over.loc["stiffness_n_per_m", "spearman_rho"] < -0.5  # failures at LOW stiffness
+    assert abs(over.loc["moving_mass_kg", "spearman_rho"]) < 0.2
+    assert sens[sens["spec"] == "safety"]["spearman_rho"].isna().all()  # no failures: nothing to rank
+
+
+def test_worst_runs_are_failures_with_their_parameters():
+    worst = worst_runs(_runs(), ["stiffness_n_per_m", "moving_mass_kg"], n=5)
+    assert len(worst) == 5 and not worst["passed"].any()
+    assert (worst["stiffness_n_per_m"] < 40e3).all()
