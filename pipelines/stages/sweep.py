@@ -282,7 +282,7 @@ class _client:
             if o.scheduler is None:
                 n = o.n_workers or (os.cpu_count() or 1)
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            host="127.0.0.1", dashboard_address=None)
+                                            host="127.0.0.1", dashboard_address=":0")
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(o.scheduler, timeout="30s")

@@ -67,3 +67,15 @@ def test_worst_runs_are_failures_with_their_parameters():
     worst = worst_runs(_runs(), ["stiffness_n_per_m", "moving_mass_kg"], n=5)
     assert len(worst) == 5 and not worst["passed"].any()
     assert (worst["stiffness_n_per_m"] < 40e3).all()
+
+
+def test_infeasible_runs_are_counted_apart():
+    from workbench.pipelines.analysis.robustness import infeasible_row
+
+    runs = _runs(n=50)
+    bad = pd.DataFrame([{"controller": "c", "scenario": "s", "sample": 50 + i, "seed": 0,
+                         "stiffness_n_per_m": 1e3, "moving_mass_kg": 10.0, **infeasible_row(1, "no steady state")}
+                        for i in range(3)])
+    rates = pass_rates(pd.concat([runs, bad], ignore_index=True)).set_index("spec")
+    assert rates.loc["all", "runs"] == 50 and rates.loc["all", "infeasible"] == 3
+    assert rates.loc["all", "passed"] == int(runs["passed"].sum())

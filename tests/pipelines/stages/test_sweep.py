@@ -159,10 +159,12 @@ def test_a_killed_worker_costs_only_a_retry(reference, tmp_path):
             yield progress
 
         store = _store(tmp_path)
-        res = sweep(store, _def(), ClusterOptions(scheduler=c.address, chunk_size=10), progress_factory=factory)
-        assert killed and killed[0] < 400
+        # the first 60 samples of the reference (the Sobol points and the seeds do not depend on the count)
+        res = sweep(store, _def(samples=60), ClusterOptions(scheduler=c.address, chunk_size=6),
+                    progress_factory=factory)
+        assert killed and killed[0] < 120
         assert c.workers[0].wait(timeout=30) == -signal.SIGKILL
-        _same(load_runs(store.load(res.id)), reference[2])
+        _same(load_runs(store.load(res.id)), reference[2][reference[2]["sample"] < 60])
     finally:
         c.close()
 
@@ -177,20 +179,21 @@ def test_an_interrupted_sweep_recomputes_only_the_missing_chunks(reference, clus
     def interrupting(_d):
         def cb(done, total):
             calls.append(done)
-            if done >= 100:  # two chunks of 25 samples x 2 controllers are in the chunk cache
+            if done >= 40:  # two chunks of 10 samples x 2 controllers are in the chunk cache
                 raise KeyboardInterrupt
 
         yield cb
 
+    sw = _def(samples=60)
     with pytest.raises(KeyboardInterrupt):
-        sweep(store, _def(), ClusterOptions(scheduler=cluster.address, chunk_size=25), progress_factory=interrupting)
+        sweep(store, sw, ClusterOptions(scheduler=cluster.address, chunk_size=10), progress_factory=interrupting)
     assert store.catalog("sweep").empty  # nothing published
     kept = len(list((store.root / CACHE_DIR).glob("*.parquet")))
-    assert 2 <= kept < 8
+    assert 2 <= kept < 6
     stats = ChunkStats()
-    res = sweep(store, _def(), ClusterOptions(scheduler=cluster.address, chunk_size=25), stats=stats)
-    assert stats.cached == kept and stats.computed == 8 - kept
-    _same(load_runs(store.load(res.id)), reference[2])
+    res = sweep(store, sw, ClusterOptions(scheduler=cluster.address, chunk_size=10), stats=stats)
+    assert stats.cached == kept and stats.computed == 6 - kept
+    _same(load_runs(store.load(res.id)), reference[2][reference[2]["sample"] < 60])
 
 
 def test_cli_sweep_json(cluster, tmp_path):
