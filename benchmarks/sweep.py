@@ -87,7 +87,7 @@ def dask_wall(n_workers: int, n: int, chunk: int) -> dict:
 
     common, samples = common_and_samples(n)
     with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         warm = samples.iloc[:1].reset_index(drop=True)
         t0 = time.perf_counter()
         # one warm-up task per worker (numba loads its on-disk cache in every new process)
