@@ -121,8 +121,15 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
 
     from workbench.pipelines.analysis.metrics import Limits
     from workbench.pipelines.analysis.robustness import infeasible_row, run_row
-    from workbench.pipelines.stages.validate import min_transit_time_s, scenario_limits
-    from workbench.rig import LoopCase, RigError, RigParams, run_closed_loop_batch
+    from workbench.pipelines.stages.validate import scenario_limits
+    from workbench.rig import (
+        LoopCase,
+        RigError,
+        RigParamError,
+        RigParams,
+        SimulatedRig,
+        run_closed_loop_batch,
+    )
 
     numba.set_num_threads(1)
     base = RigParams.from_dict(common.base_params)
@@ -143,13 +150,13 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
                         **{n: row[n] for n in common.param_names},
                         "stiffness_n_per_m": rig_params.stiffness_n_per_m, "compute_delay_samples": delay,
                         "scenario": sc.name}
-            try:
-                # a transit longer than the step makes it slew-limited whatever its length: search only that far
-                transit = [min_transit_time_s(rig_params, a, b, sc.step_duration_s) for _, a, b in steps]
-            except RigError as exc:  # this rig cannot hold the scenario's preload: no run is possible
+            try:  # can this rig hold the scenario's preload at all (a steady state inside the stroke)?
+                SimulatedRig(rig_params, noise=False).start(sc.preload_n)
+            except (RigError, RigParamError) as exc:  # no: no run is possible
                 infeasible.extend({**base_row, "controller": name, **infeasible_row(len(steps), str(exc))}
                                   for name, _ in common.controllers)
                 continue
+            transit = [_transit(rig_params, a, b, sc.step_duration_s) for _, a, b in steps]
             limits = Limits(duty_min=rig_params.duty_min, duty_max=rig_params.duty_max,
                             relief_pressure_pa=rig_params.relief_pressure_pa, stroke_m=rig_params.stroke_m,
                             overshoot_max=common.judge.overshoot_max, sse_max=common.judge.sse_max)
@@ -170,6 +177,19 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
     scen = {sc.name: i for i, sc in enumerate(common.scenarios)}
     out.sort(key=lambda r: (r["sample"], scen[r["scenario"]], order[r["controller"]]))
     return pd.DataFrame(out)
+
+
+def _transit(params: Any, r_from_n: float, r_to_n: float, window_s: float) -> float:
+    """The fastest transit of a step (``min_transit_time_s``), searched only as far as the step
+    lasts (a longer one makes the step slew-limited whatever its length); ``inf`` when the rig
+    cannot even rest at the step's start (beyond the stroke, no steady state)."""
+    from workbench.pipelines.stages.validate import min_transit_time_s
+    from workbench.rig import RigError, RigParamError
+
+    try:
+        return min_transit_time_s(params, r_from_n, r_to_n, window_s)
+    except (RigError, RigParamError):
+        return float("inf")
 
 
 def _prefix_envelope(yl: np.ndarray, yu: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
