@@ -16,4 +16,5 @@ STAGE_PREFIXES: dict[str, str] = {
     "identify_import": "imp",
     "design": "dsg",
     "validate": "val",
+    "sweep": "swp",
 }
