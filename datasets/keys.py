@@ -15,6 +15,11 @@ Canonical JSON: keys sorted, no whitespace, UTF-8, floats written with ``repr`` 
 that reads back to the same double, so two floats give the same key exactly when they are equal bit
 for bit), NaN and infinities refused. numpy scalars and arrays, tuples and dataclasses are accepted
 and written as their plain JSON equivalents.
+
+This module does not import numpy: a value can only be a numpy scalar or array if numpy is already
+loaded, so :func:`to_plain` looks for numpy in ``sys.modules`` and handles its types only then. A
+cache hit (plain-Python parameters) computes its key without loading numpy, and the key is the same
+text as with numpy loaded (``tests/datasets/test_keys.py`` checks it in a fresh interpreter).
 """
 
 from __future__ import annotations
@@ -24,11 +29,10 @@ import hashlib
 import json
 import math
 import re
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import PurePath
 from typing import Any
-
-import numpy as np
 
 from workbench.datasets.errors import InvalidNameError, ParamsError
 
@@ -56,18 +60,19 @@ def to_plain(value: Any, where: str = "", *, nonfinite: str = "raise") -> Any:
 
     if value is None or isinstance(value, bool | str):
         return value
-    if isinstance(value, np.bool_):
+    np = sys.modules.get("numpy")  # None: numpy was never imported, so no value is a numpy object
+    if np is not None and isinstance(value, np.bool_):
         return bool(value)
-    if isinstance(value, int | np.integer):
+    if isinstance(value, int) or (np is not None and isinstance(value, np.integer)):
         return int(value)
-    if isinstance(value, float | np.floating):
+    if isinstance(value, float) or (np is not None and isinstance(value, np.floating)):
         f = float(value)
         if not math.isfinite(f):
             if nonfinite == "null":
                 return None
             raise ParamsError(where, f"{f!r} is not finite; canonical JSON has no NaN or infinity")
         return f
-    if isinstance(value, np.ndarray):
+    if np is not None and isinstance(value, np.ndarray):
         return [inner(v, f"{where}[{i}]") for i, v in enumerate(value.tolist())]
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return inner({f.name: getattr(value, f.name) for f in dataclasses.fields(value)}, where)

@@ -17,9 +17,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
-import numpy as np
+if TYPE_CHECKING:  # the compiled loop's types (numba kernels load only when a loop runs); numpy for annotations
+    import numpy as np
 
-if TYPE_CHECKING:  # the compiled loop's types (numba kernels load only when a loop runs)
     from workbench.rig.closed_loop import PlantSnapshot
 
 #: Channels every rig sample carries, in this order, with their SI unit.
@@ -252,6 +252,8 @@ class Recording:
         lengths = {len(v) for v in self.columns.values()}
         if len(lengths) > 1:
             raise ValueError(f"recording columns differ in length: {sorted(lengths)}")
+        import numpy as np  # here, not at the top: the protocols and errors load without numpy
+
         for name, values in self.columns.items():
             arr = np.asarray(values)
             arr.setflags(write=False)
@@ -265,6 +267,8 @@ class Recording:
 
     @classmethod
     def from_samples(cls, samples: list[Sample], **kwargs) -> Recording:
+        import numpy as np
+
         names = Sample.field_names()
         cols = {n: np.array([getattr(s, n) for s in samples], dtype=np.int64 if n == "k" else float)
                 for n in names}

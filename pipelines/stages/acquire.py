@@ -16,8 +16,6 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from workbench.pipelines.config.campaign import AcquirePlan
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.stages.engine import (
@@ -32,7 +30,9 @@ from workbench.pipelines.stages.provenance import environment
 from workbench.rig import RigParams
 from workbench.rig.base import Rig
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # numpy loads with the rig, when a stage computes (a cache hit needs neither)
+    import numpy as np
+
     from workbench.datasets import Store
 
 log = logging.getLogger(__name__)

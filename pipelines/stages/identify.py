@@ -15,9 +15,6 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from workbench.design import paper
 from workbench.pipelines.config.campaign import IdentifyOptions
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.figures.png import figure_png
@@ -37,6 +34,8 @@ STAGE_DEF = Stage(STAGE, __name__)
 
 def _experiment(store: Store, ref: str):
     """(id, label, stiffness, u, y, ts_s, period_samples) of one acquisition version."""
+    import numpy as np
+
     from workbench.ident import align_rig_convention
 
     vid = store.resolve(ref)
@@ -60,6 +59,8 @@ def _experiment(store: Store, ref: str):
 def paper_table(models_df: pd.DataFrame) -> pd.DataFrame:
     """The identified K1, Tp1, Tp2 in the paper's units next to the paper's ranges (section 4.1)."""
     import pandas as pd
+
+    from workbench.design import paper
 
     k_lo, k_hi = paper.PAPER_K1_RANGE
     t1_lo, t1_hi = paper.PAPER_TP1_RANGE_S
@@ -156,6 +157,8 @@ def _compute(store: Store, ids: list[str], options: IdentifyOptions) -> Artefact
 
 
 def _consistency_row(c) -> dict:
+    import numpy as np
+
     out = {}
     for key in ("verdict", "n_lines", "n_exceed", "expected_exceed", "p_value", "variance_source"):
         v = getattr(c, key)
@@ -210,6 +213,8 @@ def identify_import(store: Store, path: Path, *, ts_s: float, input_col: str, ou
 
 
 def _compute_import(path: Path, rec, ts_s: float, output_col, options: IdentifyOptions, detrend: bool) -> Artefacts:
+    import numpy as np
+
     from workbench.ident import fit_p2, select_structure
     from workbench.pipelines.figures.ident import plot_fit
 

@@ -29,7 +29,7 @@ from pathlib import Path
 from workbench.pipelines import DIST_NAME
 
 #: The installed subpackages of the ``workbench`` namespace.
-SUBPACKAGES = ("rig", "ident", "design", "datasets", "pipelines")
+SUBPACKAGES = ("rig", "ident", "design", "datasets", "paper", "pipelines")
 
 _MODULE_STRING = re.compile(r"^workbench(\.[A-Za-z_][A-Za-z0-9_]*)+$")
 

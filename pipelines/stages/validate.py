@@ -17,8 +17,6 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from workbench.pipelines.config.campaign import ValidateOptions
 from workbench.pipelines.config.scenarios import Scenario, load_scenarios
 from workbench.pipelines.errors import PipelineError
@@ -111,6 +109,8 @@ def min_transit_time_s(params, r_from_n: float, r_to_n: float, max_time_s: float
     """The shortest time in which the rig can move the contact force from ``r_from_n`` to ``r_to_n``:
     full duty (towards the target) from rest at ``r_from_n``, noise off. ``inf`` if it cannot
     within ``max_time_s`` (the physical slew limit that a step is judged against)."""
+    import numpy as np
+
     from workbench.rig import SimulatedRig
 
     rig = SimulatedRig(params, noise=False)
@@ -252,6 +252,7 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
 
 
 def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
+    import numpy as np
     import pandas as pd
 
     rows = []

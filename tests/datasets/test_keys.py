@@ -103,3 +103,42 @@ def test_reserved_tag_names_are_rejected(bad):
 def test_bad_stage_is_rejected():
     with pytest.raises(InvalidNameError):
         cache_key("Acquire!", {}, [], "1")
+
+
+_KEY_SCRIPT = """
+import dataclasses, sys
+from workbench.datasets.keys import cache_key
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    n_bits: int = 8
+    amplitude: float = 0.5
+    offset: float = 0.45
+
+params = {"plan": Plan(), "k": 30e3, "ts_s": 0.01, "leak": 1e-10, "third": 1 / 3, "neg": -0.0,
+          "levels": (2000.0, 4000.0), "seeds": [0, 1, 2**40], "flag": True, "none": None, "name": "x"}
+key = cache_key("acquire", params, ["acq-0123456789ab"], "0.1.0+abc")
+assert "numpy" not in sys.modules, "computing a key imported numpy"
+print(key)
+"""
+
+
+def test_a_key_computed_without_numpy_equals_the_key_of_the_same_numpy_values(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _KEY_SCRIPT], cwd=tmp_path, capture_output=True, text=True,
+                         check=True)
+    plain_key = out.stdout.strip()
+
+    @dataclasses.dataclass(frozen=True)
+    class Plan:
+        n_bits: object = np.int64(8)
+        amplitude: object = np.float64(0.5)
+        offset: object = 0.45
+
+    params = {"plan": Plan(), "k": np.float64(30e3), "ts_s": np.float64(0.01), "leak": np.float64(1e-10),
+              "third": np.float64(1) / np.float64(3), "neg": np.float64(-0.0),
+              "levels": np.array([2000.0, 4000.0]), "seeds": np.array([0, 1, 2**40], dtype=np.int64),
+              "flag": np.bool_(True), "none": None, "name": np.str_("x")}
+    assert cache_key("acquire", params, ["acq-0123456789ab"], "0.1.0+abc") == plain_key

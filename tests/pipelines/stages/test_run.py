@@ -51,6 +51,40 @@ def test_second_run_is_all_cache_hits(campaign_store):
     assert [r["id"] for r in second["results"]] == [r["id"] for r in first["results"]]
 
 
+#: Libraries a cache hit must not load (they cost most of the start-up of a stage that computes).
+HEAVY = ("numpy", "scipy", "pandas", "pyarrow", "control", "matplotlib", "numba", "mcap")
+
+
+def _loaded_heavy(importtime_stderr: str) -> set[str]:
+    """Top-level packages of ``HEAVY`` named in ``python -X importtime`` output."""
+    names = {line.rsplit("|", 1)[-1].strip() for line in importtime_stderr.splitlines() if "|" in line}
+    return {n.split(".")[0] for n in names} & set(HEAVY)
+
+
+def test_a_cached_run_loads_no_numerical_library(campaign_store):
+    """The cache-hit path (CLI, campaign, preflight, every stage's key and lookup, the summary)
+    imports neither numpy nor anything above it: they load only when a stage computes."""
+    root, first = campaign_store
+    out = subprocess.run([sys.executable, "-X", "importtime", "-m", "workbench.pipelines", "--store", str(root),
+                          "-q", "run", "short", "--json"], capture_output=True, text=True, env={**os.environ, **ENV})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout)["computed"] == 0
+    assert _loaded_heavy(out.stderr) == set()
+
+
+def test_preflight_and_the_stage_modules_load_no_numerical_library():
+    code = ("from workbench.pipelines.config.campaign import load_campaign\n"
+            "from workbench.pipelines.stages import acquire, design, identify, report, run, validate\n"
+            "for name in ('paper', 'short'):\n"
+            "    c = load_campaign(name)\n"
+            "    run.preflight(c)\n"
+            "    params = acquire.load_rig_params(c.acquire.rig_params)\n"
+            "    acquire.experiment_params(c.acquire, 30e3) | {'rig_params': params.digest()}\n")
+    out = subprocess.run([sys.executable, "-X", "importtime", "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert _loaded_heavy(out.stderr) == set()
+
+
 def test_changing_one_parameter_recomputes_only_what_depends_on_it(campaign_store, tmp_path):
     root, first = campaign_store
     camp = tmp_path / "c.toml"
