@@ -5,7 +5,7 @@ Cases (noise off, start at rest at 5 kN):
   dt from 2 ms to 0.05 ms: max |error| of force and p_A over all samples.
 * ``prbs60s_k50``: the 60 s PRBS experiment at 50 kN/m, dt = 0.2 ms (the default) and 0.25 ms.
 * ``closed_loop_pid75_k75``: lockstep ``step()`` under the paper's 75 kN/m PID (gains converted by
-  ``workbench.design.paper``; a plain positional PID written here, not the project controller) on
+  ``workbench.paper``; a plain positional PID written here, not the project controller) on
   the paper ladder 2-4-6-8 kN, 20 s at 75 kN/m: max |error| of force and duty vs the 1 us run.
 * ``valve_spool_steps_k10``: the valve-controlled rig (the same RK4 loop, ``rig.hydraulics``) at the
   energy tests' 10 kN/m and 10 kg, 5 s of 0.2 s spool steps of ±0.3 about the hold command from
@@ -28,7 +28,15 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from workbench.design.paper import PAPER_LADDER_PAPER_UNITS, PAPER_LADDER_STEP_S, PAPER_PIDS, force_paper_to_n
+from workbench.paper import (
+    PAPER_ENERGY_LOAD_KG,
+    PAPER_ENERGY_STIFFNESS_N_PER_M,
+    PAPER_LADDER_N,
+    PAPER_LADDER_STEP_S,
+    PAPER_PIDS,
+    PAPER_PRBS_AMPLITUDE,
+    PAPER_PRBS_N_BITS,
+)
 from workbench.rig import RigError, RigParams, SimulatedRig, ValveRig, ladder, prbs
 
 OUT = Path(__file__).resolve().parent / "results" / "rig_accuracy.json"
@@ -53,7 +61,7 @@ def closed_loop(p: RigParams, dt_s: float) -> tuple[np.ndarray, np.ndarray, floa
     """PID (duty per N) in lockstep on the ladder; returns force, duty and CPU time."""
     q = dataclasses.replace(p, dt_s=dt_s)
     kp, ki, kd = PAPER_PIDS["pid75"].gains_si()
-    levels = force_paper_to_n(np.array(PAPER_LADDER_PAPER_UNITS))
+    levels = np.array(PAPER_LADDER_N)
     r = ladder(levels, PAPER_LADDER_STEP_S, q.ts_s)
     rig = SimulatedRig(q, noise=False)
     s = rig.start(float(levels[0]))
@@ -83,7 +91,8 @@ def valve_run(p: RigParams, steps: np.ndarray, dt_s: float) -> tuple[np.ndarray,
 
 
 def valve_case() -> dict:
-    p10 = dataclasses.replace(RigParams(), stiffness_n_per_m=10e3, moving_mass_kg=10.0)
+    p10 = dataclasses.replace(RigParams(), stiffness_n_per_m=PAPER_ENERGY_STIFFNESS_N_PER_M,
+                              moving_mass_kg=PAPER_ENERGY_LOAD_KG)
     steps = np.repeat(np.random.default_rng(2).choice([-0.3, 0.3], size=25), 20)  # 5 s
     f_ref, pa_ref, vol_ref, cpu_ref = valve_run(p10, steps, REF_DT_S)
     rows = []
@@ -96,7 +105,7 @@ def valve_case() -> dict:
         except RigError as exc:
             rows.append({"dt_s": dt, "diverged": True, "detail": str(exc)})
         print(rows[-1], file=sys.stderr)
-    return {"duration_s": 5.0, "stiffness_n_per_m": 10e3, "reference_cpu_s": cpu_ref, "rows": rows,
+    return {"duration_s": 5.0, "stiffness_n_per_m": PAPER_ENERGY_STIFFNESS_N_PER_M, "reference_cpu_s": cpu_ref, "rows": rows,
             "machine": machine()}
 
 
@@ -113,7 +122,8 @@ def main() -> None:
         OUT.write_text(json.dumps(results, indent=2))
         print(OUT)
         return
-    u_full = prbs(n_bits=8, amplitude=0.5, bit_period_s=0.3, n_periods=3, offset=0.45)
+    u_full = prbs(n_bits=PAPER_PRBS_N_BITS, amplitude=PAPER_PRBS_AMPLITUDE, bit_period_s=0.3, n_periods=3,
+                  offset=0.45)
     results: dict = {"what": "max abs error vs an RK4 reference at dt = 1 us, noise off (hybrid cases start at "
                              "rest at 5 kN)",
                      "reference_dt_s": REF_DT_S, "machine": machine(), "cases": {}}

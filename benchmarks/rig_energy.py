@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
+from workbench.design.paper import force_n_to_paper
+from workbench.paper import PAPER_ENERGY_SAVINGS_PERCENT
 from workbench.pipelines.analysis.energy import compare_energy
 from workbench.rig.params import RigParams
 from workbench.rig.valve import ValveParams

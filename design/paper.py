@@ -9,22 +9,71 @@ Its duty is a fraction. So:
 * its controllers G(s), F(s) and PID gains map *paper force units* to duty; acting on newtons they
   are divided by ``PAPER_FORCE_UNIT_N`` (F, a force-to-force prefilter, is unit-free).
 
-Every conversion in the workbench goes through the functions below; nowhere else multiplies or
-divides by 10.
+Every conversion in the workbench goes through the functions below or, for the plain floats of
+:mod:`workbench.paper`, through :data:`PAPER_FORCE_UNIT_N` there (:meth:`PaperPid.gains_si`,
+:data:`PAPER_LADDER_N`, :data:`PAPER_PRELOAD_N`); nowhere else multiplies or divides by 10.
+
+The numbers themselves are in :mod:`workbench.paper` (a constants-only package with no
+dependencies, which rig-side code may read too); every one of them is re-exported here, so
+``from workbench.design.paper import PAPER_PIDS`` keeps working.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from workbench.paper import (
+    PAPER_DESIGN_OMEGAS_RAD_S,
+    PAPER_ENERGY_LOAD_KG,
+    PAPER_ENERGY_SAVINGS_PERCENT,
+    PAPER_ENERGY_STIFFNESS_N_PER_M,
+    PAPER_F_DEN,
+    PAPER_F_NUM,
+    PAPER_FORCE_UNIT_N,
+    PAPER_K1_RANGE,
+    PAPER_LADDER_N,
+    PAPER_LADDER_PAPER_UNITS,
+    PAPER_LADDER_STEP_S,
+    PAPER_OVERSHOOT_MAX,
+    PAPER_PIDS,
+    PAPER_PRBS_AMPLITUDE,
+    PAPER_PRBS_N_BITS,
+    PAPER_PRELOAD_N,
+    PAPER_PRELOAD_PAPER_UNITS,
+    PAPER_RELIEF_PRESSURE_PA,
+    PAPER_ROBUST_STABILITY_M,
+    PAPER_SAMPLE_TIME_S,
+    PAPER_SENSITIVITY_MAX,
+    PAPER_SETTLING_TIME_S,
+    PAPER_STIFFNESSES_N_PER_M,
+    PAPER_TL_DEN,
+    PAPER_TL_NUM,
+    PAPER_TP1_RANGE_S,
+    PAPER_TP2_RANGE_S,
+    PAPER_TU_DEN,
+    PAPER_TU_NUM,
+    PaperPid,
+)
+
 if TYPE_CHECKING:  # control is imported where a transfer function is built (it takes ~1 s to import)
     import control
 
-#: Newtons per paper force unit (daN).
-PAPER_FORCE_UNIT_N: float = 10.0
+__all__ = [
+    # the constants of workbench.paper, re-exported
+    "PAPER_DESIGN_OMEGAS_RAD_S", "PAPER_ENERGY_LOAD_KG", "PAPER_ENERGY_SAVINGS_PERCENT",
+    "PAPER_ENERGY_STIFFNESS_N_PER_M", "PAPER_F_DEN", "PAPER_F_NUM", "PAPER_FORCE_UNIT_N", "PAPER_K1_RANGE",
+    "PAPER_LADDER_N", "PAPER_LADDER_PAPER_UNITS", "PAPER_LADDER_STEP_S", "PAPER_OVERSHOOT_MAX", "PAPER_PIDS",
+    "PAPER_PRBS_AMPLITUDE", "PAPER_PRBS_N_BITS", "PAPER_PRELOAD_N", "PAPER_PRELOAD_PAPER_UNITS", "PAPER_RELIEF_PRESSURE_PA",
+    "PAPER_ROBUST_STABILITY_M", "PAPER_SAMPLE_TIME_S", "PAPER_SENSITIVITY_MAX", "PAPER_SETTLING_TIME_S",
+    "PAPER_STIFFNESSES_N_PER_M", "PAPER_TL_DEN", "PAPER_TL_NUM", "PAPER_TP1_RANGE_S", "PAPER_TP2_RANGE_S",
+    "PAPER_TU_DEN", "PAPER_TU_NUM", "PaperPid",
+    # conversions and the paper's transfer functions, family and spec
+    "force_paper_to_n", "force_n_to_paper", "plant_gain_paper_to_si", "plant_gain_si_to_paper",
+    "controller_gain_paper_to_si", "controller_paper_to_si", "paper_tu", "paper_tl", "paper_g_paper_units",
+    "paper_g", "paper_f", "paper_family", "paper_spec",
+]
 
 
 def force_paper_to_n(force_paper: float | np.ndarray) -> float | np.ndarray:
@@ -57,37 +106,20 @@ def controller_paper_to_si(g_paper: control.TransferFunction) -> control.Transfe
     return g_paper * (1.0 / PAPER_FORCE_UNIT_N)
 
 
-# --- Section 4: the identified family (paper units) -----------------------------------------
-
-#: Interval box of Eq. (2), K1 in paper force units per unit duty, time constants in s.
-PAPER_K1_RANGE: tuple[float, float] = (900.0, 1200.0)
-PAPER_TP1_RANGE_S: tuple[float, float] = (0.1, 0.3)
-PAPER_TP2_RANGE_S: tuple[float, float] = (3.5, 17.0)
-
-#: Design frequencies of section 4.2.
-PAPER_DESIGN_OMEGAS_RAD_S: tuple[float, ...] = (0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 50.0, 100.0)
-
-#: Robust stability bound M of Eq. (6) and output sensitivity bound of Eq. (7).
-PAPER_ROBUST_STABILITY_M: float = 1.4
-PAPER_SENSITIVITY_MAX: float = 1.2
-
-#: Time-domain intent of section 4.2.
-PAPER_SETTLING_TIME_S: float = 1.5
-PAPER_OVERSHOOT_MAX: float = 0.10
-
+# --- The paper's transfer functions: Eq. (5) tracking models, Eq. (8) controller, Eq. (9) prefilter ---
 
 def paper_tu() -> control.TransferFunction:
     """Upper tracking model Tu(s) of Eq. (5)."""
     import control
 
-    return control.tf([625.0], [1.0, 31.5, 187.5, 625.0])
+    return control.tf(list(PAPER_TU_NUM), list(PAPER_TU_DEN))
 
 
 def paper_tl() -> control.TransferFunction:
     """Lower tracking model Tl(s) of Eq. (5)."""
     import control
 
-    return control.tf([1250.0], [1.0, 33.5, 250.5, 1000.0, 1250.0])
+    return control.tf(list(PAPER_TL_NUM), list(PAPER_TL_DEN))
 
 
 def paper_g_paper_units() -> control.TransferFunction:
@@ -108,46 +140,7 @@ def paper_f() -> control.TransferFunction:
     """The published prefilter F(s) of Eq. (9) (force to force, unit-free)."""
     import control
 
-    return control.tf([0.7663, 1.0], [0.04521, 0.3459, 1.301, 1.0])
-
-
-# --- Section 5: PID baselines (continuous-time gains, duty per paper force unit) -----------
-
-@dataclass(frozen=True)
-class PaperPid:
-    """A PID of the paper, gains in duty per paper force unit (per daN, per daN s, daN / s)."""
-
-    name: str
-    kp: float
-    ki: float
-    kd: float
-    tuned_for: str
-
-    def gains_si(self) -> tuple[float, float, float]:
-        """(kp, ki, kd) in duty per N, duty per (N s), duty s per N."""
-        return (float(controller_gain_paper_to_si(self.kp)), float(controller_gain_paper_to_si(self.ki)),
-                float(controller_gain_paper_to_si(self.kd)))
-
-
-PAPER_PIDS: dict[str, PaperPid] = {
-    "pid75": PaperPid("pid75", 0.06, 0.008, 0.0005, "75 kN/m (Fig. 16)"),
-    "pid30": PaperPid("pid30", 0.078, 0.012, 0.0003, "30 kN/m (Fig. 17)"),
-    # Section 3, Table 2 (energy comparison at 10 kN/m)
-    "energy_hybrid": PaperPid("energy_hybrid", 0.405, 0.003, 0.0125, "hybrid actuator, 10 kN/m (Table 2)"),
-    "energy_valve": PaperPid("energy_valve", 1.0, 0.003, 0.005, "valve-controlled system, 10 kN/m (Table 2)"),
-}
-
-#: The ladder of Figs. 21-23, paper force units, a step every 5 s.
-PAPER_LADDER_PAPER_UNITS: tuple[float, ...] = (200.0, 400.0, 600.0, 800.0)
-PAPER_LADDER_STEP_S: float = 5.0
-#: The "500 N" reference of Fig. 18 (paper units, so 5 kN).
-PAPER_PRELOAD_PAPER_UNITS: float = 500.0
-
-#: Environment stiffnesses of the identification and validation experiments, N/m.
-PAPER_STIFFNESSES_N_PER_M: tuple[float, ...] = (30e3, 50e3, 75e3)
-
-#: Energy comparison (section 3): savings the paper reports, percent, for step, sine, saw.
-PAPER_ENERGY_SAVINGS_PERCENT: dict[str, float] = {"step": 60.71, "sine": 55.72, "saw": 43.01}
+    return control.tf(list(PAPER_F_NUM), list(PAPER_F_DEN))
 
 
 # --- The paper's QFT problem in SI ------------------------------------------------------------
@@ -163,7 +156,7 @@ def paper_family(nominal: dict[str, float] | None = None):
     return p2_family(k_si, PAPER_TP1_RANGE_S, PAPER_TP2_RANGE_S, nominal=nominal, name="paper_eq2")
 
 
-def paper_spec(ts_s: float = 0.01):
+def paper_spec(ts_s: float = PAPER_SAMPLE_TIME_S):
     """The spec of section 4.2: Eq. (5) tracking models, Eq. (6) M = 1.4, Eq. (7) |S| <= 1.2,
     the design frequencies, and the time-domain intent (settling 1.5 s, overshoot <= 10 %)."""
     from workbench.design.spec import Spec, Tracking, Weight

@@ -125,7 +125,7 @@ class PidController:
 
         ``opts`` are the keyword arguments of the constructor (unknown ones raise ``TypeError``).
         """
-        from workbench.design.paper import PAPER_PIDS
+        from workbench.paper import PAPER_PIDS
 
         if name not in PAPER_PIDS:
             raise PidParamError("name", name, f"one of {sorted(PAPER_PIDS)}")

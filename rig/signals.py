@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal as _sig
 
+from workbench.paper import PAPER_PRBS_AMPLITUDE, PAPER_PRBS_N_BITS, PAPER_SAMPLE_TIME_S
+
 __all__ = ["SignalError", "PrbsInfo", "prbs", "prbs_info", "ladder", "step", "sine", "saw", "chirp"]
 
 # sinc^2(x/2) = 1/2 at x = 2.7831: the -3 dB point of a PRBS spectrum envelope is 2.7831 / Tb
@@ -85,7 +87,8 @@ class PrbsInfo:
         return self.lowest_omega_rad_s <= omega_rad_s <= self.highest_omega_rad_s
 
 
-def prbs_info(n_bits: int = 8, bit_period_s: float = 0.3, n_periods: int = 3, ts_s: float = 0.01) -> PrbsInfo:
+def prbs_info(n_bits: int = PAPER_PRBS_N_BITS, bit_period_s: float = 0.3, n_periods: int = 3,
+              ts_s: float = PAPER_SAMPLE_TIME_S) -> PrbsInfo:
     """The frequency content of :func:`prbs` with these arguments (no signal is generated)."""
     _validate_prbs_ints(n_bits, n_periods)
     bit_n = _count("prbs", bit_period_s, ts_s, "bit_period_s")
@@ -104,8 +107,9 @@ def _validate_prbs_ints(n_bits: int, n_periods: int) -> None:
         raise ValueError(f"prbs: n_periods must be an integer >= 1, got {n_periods!r}")
 
 
-def prbs(n_bits: int = 8, amplitude: float = 0.5, bit_period_s: float = 0.3, n_periods: int = 3,
-         offset: float = 0.45, ts_s: float = 0.01, limits: tuple[float, float] | None = (-1.0, 1.0),
+def prbs(n_bits: int = PAPER_PRBS_N_BITS, amplitude: float = PAPER_PRBS_AMPLITUDE, bit_period_s: float = 0.3,
+         n_periods: int = 3, offset: float = 0.45, ts_s: float = PAPER_SAMPLE_TIME_S,
+         limits: tuple[float, float] | None = (-1.0, 1.0),
          seed: int | None = None, state: np.ndarray | None = None) -> np.ndarray:
     """A maximum-length binary sequence ``offset ± amplitude`` (``scipy.signal.max_len_seq``).
 

@@ -54,6 +54,7 @@ import numba
 import numpy as np
 from scipy.optimize import brentq
 
+from workbench.paper import PAPER_RELIEF_PRESSURE_PA
 from workbench.rig.base import RigError, RigParamError, Sample
 from workbench.rig.hydraulics import (
     KERNEL_FIELDS,
@@ -102,8 +103,8 @@ class ValveParams:
     its range and the value for anything out of range, and for unknown keys in :meth:`from_dict`.
     """
 
-    supply_pressure_pa: float = 15.0 * _MPA
-    relief_pressure_pa: float = 15.0 * _MPA
+    supply_pressure_pa: float = PAPER_RELIEF_PRESSURE_PA  # the relief valve holds the supply
+    relief_pressure_pa: float = PAPER_RELIEF_PRESSURE_PA
     pump_flow_m3_s: float = 2.5 * _L_PER_MIN
     pump_efficiency: float = 0.85
     pump_speed_rad_s: float = 1500.0 * 2.0 * math.pi / 60.0

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = ("rig", "ident", "design", "datasets", "pipelines")
+FOLDERS = ("rig", "ident", "design", "datasets", "paper", "pipelines")
 
 
 def _pyproject() -> dict:
@@ -36,7 +36,7 @@ def test_every_package_folder_is_listed():
 def test_no_bare_top_level_modules_get_imported(tmp_path):
     code = (
         "import sys, workbench.pipelines.cli.app, workbench.rig, workbench.ident, workbench.design, "
-        "workbench.datasets\n"
+        "workbench.datasets, workbench.paper\n"
         f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {set(FOLDERS)!r})\n"
         "print(','.join(bad))\n"
     )

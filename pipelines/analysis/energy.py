@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from workbench.paper import PAPER_ENERGY_LOAD_KG, PAPER_ENERGY_STIFFNESS_N_PER_M
 from workbench.rig.base import Controller, RigError
 from workbench.rig.energy import (
     ACCOUNTING_DEFINITIONS,
@@ -41,8 +42,8 @@ TEST_NAMES: tuple[str, ...] = ("step", "sine", "saw")
 #: Length of every test, s.
 TEST_DURATION_S: float = 40.0
 #: Environment stiffness and load of the paper's Table 2.
-ENERGY_STIFFNESS_N_PER_M: float = 10e3
-ENERGY_MASS_KG: float = 10.0
+ENERGY_STIFFNESS_N_PER_M: float = PAPER_ENERGY_STIFFNESS_N_PER_M
+ENERGY_MASS_KG: float = PAPER_ENERGY_LOAD_KG
 
 #: The test references in the paper's force unit (daN); converted only via workbench.design.paper.
 _STEP_PAPER = (50.0, 150.0, 1.0)  # from, to, at t [s]
@@ -228,8 +229,8 @@ def paper_pid(system: str, ts_s: float, derivative_filter_s: float | None, *,
     derivative acts on the error, as in a textbook (and AMESim) PID; ``"measurement"`` avoids the
     one-sample kick at the step.
     """
-    from workbench.design.paper import PAPER_PIDS
     from workbench.design.pid import PidController
+    from workbench.paper import PAPER_PIDS
 
     if system not in ("hybrid", "valve"):
         raise ValueError(f"system must be 'hybrid' or 'valve', got {system!r}")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from workbench.design import paper
+from workbench import paper
 from workbench.pipelines.config.fields import check_fields, field, from_mapping, load_toml, to_mapping
 
 
@@ -22,8 +22,8 @@ from workbench.pipelines.config.fields import check_fields, field, from_mapping,
 class PrbsPlan:
     """A PRBS duty excitation (``workbench.rig.signals.prbs``)."""
 
-    n_bits: int = field(8, range=(3, 16), help="register length of the m-sequence")
-    amplitude: float = field(0.5, range=(0.0, 1.0), unit="duty", help="bit magnitude")
+    n_bits: int = field(paper.PAPER_PRBS_N_BITS, range=(3, 16), help="register length of the m-sequence")
+    amplitude: float = field(paper.PAPER_PRBS_AMPLITUDE, range=(0.0, 1.0), unit="duty", help="bit magnitude")
     bit_period_s: float = field(0.3, range=(0.01, 10.0), unit="s")
     n_periods: int = field(3, range=(1, 20), help="sequence periods (the first is discarded in the FRF)")
     offset: float = field(0.45, range=(-1.0, 1.0), unit="duty", help="operating-point duty")
@@ -35,8 +35,7 @@ class AcquirePlan:
 
     stiffnesses_n_per_m: tuple[float, ...] = field(
         paper.PAPER_STIFFNESSES_N_PER_M, range=(1e3, 1e7), unit="N/m")
-    preload_n: float = field(float(paper.force_paper_to_n(paper.PAPER_PRELOAD_PAPER_UNITS)),
-                             range=(0.0, 2e4), unit="N")
+    preload_n: float = field(paper.PAPER_PRELOAD_N, range=(0.0, 2e4), unit="N")
     prbs: PrbsPlan = field(default_factory=PrbsPlan)
     seed: int = field(0, range=(0, 2**32 - 1))
     noise: bool = True

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from workbench.design import paper
+from workbench import paper
 from workbench.pipelines.config.fields import check_fields, field, from_mapping, load_toml
 from workbench.pipelines.errors import CampaignError
+
+if TYPE_CHECKING:  # numpy is imported where a set-point is built (not on a cache hit)
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,8 @@ class Scenario:
 
     def setpoint(self, ts_s: float) -> tuple[np.ndarray, list[tuple[int, float, float]]]:
         """The set-point per sample (N) and the steps as (start sample, from N, to N)."""
+        import numpy as np
+
         n_lead = int(round(self.lead_s / ts_s))
         n_step = int(round(self.step_duration_s / ts_s))
         r = [np.full(n_lead, self.preload_n)]
@@ -65,15 +69,15 @@ def _paper_ladder(k: float) -> Scenario:
     return Scenario(
         name=f"ladder_{k / 1e3:g}kN",
         stiffness_n_per_m=k,
-        preload_n=float(paper.force_paper_to_n(100.0)),
-        levels_n=tuple(float(v) for v in np.atleast_1d(paper.force_paper_to_n(np.array(paper.PAPER_LADDER_PAPER_UNITS)))),
+        preload_n=100.0 * paper.PAPER_FORCE_UNIT_N,
+        levels_n=paper.PAPER_LADDER_N,
         step_duration_s=paper.PAPER_LADDER_STEP_S,
         kind="ladder",
     )
 
 
 def _small_steps(k: float, seed: int = 0) -> Scenario:
-    op = float(paper.force_paper_to_n(paper.PAPER_PRELOAD_PAPER_UNITS))
+    op = paper.PAPER_PRELOAD_N
     return Scenario(
         name=f"small_{k / 1e3:g}kN",
         stiffness_n_per_m=k,

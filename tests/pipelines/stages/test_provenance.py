@@ -105,3 +105,13 @@ def test_a_new_code_version_is_a_cache_miss(tmp_path):
         d.write_json("a", {"b": 1})
     assert store.find_cached("design", {"x": 1}, [], cv) == d.id
     assert store.find_cached("design", {"x": 1}, [], cv + "-edited") is None
+
+
+def test_a_constant_of_the_paper_constants_package_changes_exactly_the_stages_that_reach_it(tree_copy):
+    # workbench.paper is a root package of its own: its files are part of the closures that reach it
+    before = _versions(tree_copy)
+    reaching = _reaching(tree_copy, "paper/__init__.py")
+    assert {"acquire", "identify", "design", "validate"} <= reaching
+    _edit(tree_copy / "paper/__init__.py", "PAPER_LADDER_STEP_S: float = 5.0", "PAPER_LADDER_STEP_S: float = 4.0")
+    after = _versions(tree_copy)
+    assert {s for s in STAGES if before[s] != after[s]} == reaching
