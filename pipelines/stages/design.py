@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING
 
 from workbench.pipelines.config.campaign import DesignOptions
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.figures.png import figure_png
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory, steps
 
 if TYPE_CHECKING:
@@ -106,12 +105,13 @@ STAGE_DEF = Stage(STAGE, __name__)
 
 
 #: The steps of a design, in order, as its progress lines name them (loop shaping reports its rounds).
-DESIGN_STEPS = ("templates", "bounds", "loop shaping", "prefilter", "check", "figures")
+DESIGN_STEPS = ("templates", "bounds", "loop shaping", "prefilter", "check")
 
 
 def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool = False,
            progress_factory=None) -> StageResult:
-    """Design G and F for the family; one store version with bounds, controller, analysis, figures.
+    """Design G and F for the family; one store version with bounds, templates, controller and checks
+    (the figures are drawn by the report from these tables).
 
     ``progress_factory`` (see :mod:`workbench.pipelines.stages.engine`) gets one progress line per
     step of :data:`DESIGN_STEPS` (loop shaping one per round: its search and its check)."""
@@ -130,7 +130,6 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     import pandas as pd
 
     from workbench.design import CheckGrid, bounds, check, controller_dict, loopshape, prefilter, templates
-    from workbench.pipelines.figures.design import closed_loop_envelopes, nichols_bounds, step_envelope
 
     family, fam_info, _inputs = load_family(store, family_ref)
     spec = load_spec(options.spec)
@@ -160,7 +159,6 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     g_paper, f_paper = paper_controllers()
     report_paper = check(family, g_paper, f_paper, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
-    step("figures")
     cost, hf = shaped.cost, shaped.hf_gain
     cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
     comparison = pd.DataFrame([
@@ -185,21 +183,6 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     art.json["spec"] = spec.to_dict()
     art.json["check"] = report.to_dict()
     art.json["check_paper"] = report_paper.to_dict()
-    tic = time.perf_counter()
-    for name, fig, caption in (
-        ("fig_nichols.png", nichols_bounds(bnd, G=shaped.G, family=family),
-         "Bounds of every design frequency and the shaped nominal loop on the Nichols chart (the paper's Fig. 15)"),
-        ("fig_closed_loop.png", closed_loop_envelopes(report, with_prefilter=False),
-         "Closed-loop magnitude envelope over the family without the prefilter, against Tu/Tl (Fig. 13)"),
-        ("fig_closed_loop_prefilter.png", closed_loop_envelopes(report, with_prefilter=True),
-         "Closed-loop magnitude envelope with the prefilter, against Tu/Tl (Fig. 14)"),
-        ("fig_step_envelope.png", step_envelope(report),
-         "Step responses of F T over the family inside the Tl/Tu envelope (Fig. 12)"),
-        ("fig_nichols_paper.png", nichols_bounds(bnd, G=g_paper, family=family),
-         "The same bounds with the paper's published G (Eq. 8)"),
-    ):
-        art.figure(name, figure_png(fig), caption)
-    timings["figures_s"] = time.perf_counter() - tic
     art.manifest.update({
         "family": fam_info,
         "structure": options.structure,

@@ -41,7 +41,7 @@ def test_the_design_shows_its_progress_step_by_step(paper_design):
     lines = [ln for ln in stderr.splitlines() if ln.startswith("design: ")]
     shown = [ln.split("design: ", 1)[1].rsplit(" ", 3)[0].rstrip("━ ") for ln in lines]
     steps = [s for s in shown if not s.startswith("loop shaping ")]
-    assert steps == ["templates", "bounds", "loop shaping", "prefilter", "check", "figures"] == list(DESIGN_STEPS)
+    assert steps == ["templates", "bounds", "loop shaping", "prefilter", "check"] == list(DESIGN_STEPS)
     assert "loop shaping round 1: search" in shown and "loop shaping round 1: check" in shown
     assert all("100/100" in ln for ln in lines)  # every step ran to its end
 
@@ -60,8 +60,9 @@ def test_the_engine_redoes_the_papers_design_and_it_passes_the_check(paper_desig
     assert set(bounds["omega_rad_s"].unique()) >= {0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 50.0, 100.0}
     ctrl = v.json["controller"]
     assert ctrl["ts_s"] == 0.01 and ctrl["G"]["discrete"]["b"] and ctrl["F"]["discrete"]["a"][0] == 1.0
-    assert {"fig_nichols.png", "fig_closed_loop.png", "fig_closed_loop_prefilter.png",
-            "fig_step_envelope.png"} <= set(v.files)
+    # what the report draws the design's figures from (the stage draws none itself)
+    assert {"templates.parquet", "bounds.parquet", "nominal.parquet", "controller.json", "spec.json"} <= set(v.files)
+    assert not any(name.endswith(".png") for name in v.files)
 
 
 def test_design_check_of_a_designed_controller_passes(paper_design):
