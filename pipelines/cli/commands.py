@@ -445,3 +445,34 @@ def energy(
                right=("hybrid J", "valve fixed-pump J", "valve on-demand J", "saving vs fixed %",
                       "saving vs on-demand %", "paper %"))
     typer.echo(f"{result.id}\t{result.stage}\t{'cached' if result.cached else result.status}")
+
+
+@app.command()
+def studio(
+    ctx: typer.Context,
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback; others need --allow-remote)."),
+    port: int = typer.Option(8765, "--port", min=0, max=65535, help="TCP port (0 picks a free one)."),
+    no_browser: bool = typer.Option(False, "--no-browser", help="Do not open a browser; only print the URL."),
+    allow_remote: bool = typer.Option(False, "--allow-remote", help="Allow a non-loopback --host."),
+) -> None:
+    """The QFT studio in the browser: shape G on the Nichols chart among the bounds, check, save; browse the store.
+
+    Prints the URL with a random token (every request without it gets 401). Stop with Ctrl-C.
+    """
+    from workbench.pipelines.studio.server import serve
+
+    st = state(ctx)
+
+    def ready(url: str) -> None:
+        typer.echo(url)
+        stderr.print(f"the studio serves the store {st.store_root} on {url.split('?')[0]}; Ctrl-C stops",
+                     highlight=False)
+        if not no_browser:
+            import webbrowser
+
+            webbrowser.open(url)
+
+    try:
+        serve(st.store_root, host=host, port=port, allow_remote=allow_remote, ready=ready)
+    except KeyboardInterrupt:
+        stderr.print("stopped")

@@ -3,18 +3,21 @@
 * Tables: on a terminal a rich table as wide as the terminal (``COLUMNS`` honoured); when stdout is
   not a terminal (a pipe, a file, ``CliRunner``) plain tab-separated values with one header line,
   so that ``workbench ls | cut -f1`` works and hashes are never broken across lines.
-* JSON: strict (RFC 8259): NaN and infinities become ``null``; numpy scalars become numbers.
+* JSON: strict (RFC 8259): NaN and infinities become ``null``; numpy scalars become numbers
+  (:mod:`workbench.pipelines.io.strict_json`, shared with the studio's API).
 * Exit codes: :class:`ExitCode`, documented in ``workbench --help``.
 """
 
 from __future__ import annotations
 
 import enum
-import json
-import math
 import sys
 from collections.abc import Iterable, Sequence
 from typing import Any
+
+from workbench.pipelines.io.strict_json import dumps, plain
+
+__all__ = ["ExitCode", "dumps", "emit_json", "emit_table", "is_terminal", "plain"]
 
 
 class ExitCode(enum.IntEnum):
@@ -31,29 +34,6 @@ class ExitCode(enum.IntEnum):
     SAFETY_STOP = 4
     #: an internal error: a bug, reported with a hint to file it
     INTERNAL = 70
-
-
-def plain(value: Any) -> Any:
-    """``value`` with NaN/infinities as None and numpy scalars/arrays as builtins, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, str | bool | int) or value is None:
-        return value
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [plain(v) for v in value]
-    tolist = getattr(value, "tolist", None)  # numpy scalars and arrays
-    if callable(tolist):
-        return plain(tolist())
-    if isinstance(value, enum.Enum):
-        return plain(value.value)
-    return str(value)
-
-
-def dumps(value: Any, *, sort_keys: bool = False) -> str:
-    """Strict JSON text of ``value`` (never ``NaN``, ``Infinity`` or ``"nan"``)."""
-    return json.dumps(plain(value), indent=2, allow_nan=False, sort_keys=sort_keys)
 
 
 def emit_json(value: Any, *, sort_keys: bool = False) -> None:

@@ -113,10 +113,7 @@ def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool
 
 
 def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts:
-    import pandas as pd
-
-    from workbench.design import CheckGrid, bounds, check, controller_dict, loopshape, prefilter, templates
-    from workbench.pipelines.figures.design import closed_loop_envelopes, nichols_bounds, step_envelope
+    from workbench.design import CheckGrid, bounds, check, loopshape, prefilter, templates
 
     family, fam_info, _inputs = load_family(store, family_ref)
     spec = load_spec(options.spec)
@@ -137,10 +134,31 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
     tic = time.perf_counter()
     # the prefilter's own verification is the dense check of (G, F): not computed twice
     report = pf.check if pf.check is not None else check(family, shaped.G, pf.F, spec, grid=grid)
+    timings["check_s"] = time.perf_counter() - tic
+    return _artefacts(family, fam_info, spec, tpl, bnd, shaped.G, pf.F, report, grid, timings,
+                      cost=(shaped.cost, shaped.hf_gain),
+                      structure_params={"G": shaped.structure_params(), "F": pf.structure_params()},
+                      structure=options.structure,
+                      extra={"loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s,
+                                           "rounds": shaped.rounds}})
+
+
+def _artefacts(family, fam_info: dict, spec, tpl, bnd, G, F, report, grid, timings: dict, *,
+               cost: tuple[float, float] | None, structure_params: dict, structure: str,
+               extra: dict) -> Artefacts:
+    """Every artefact of a design version for controller ``G``, prefilter ``F`` (or None) and their
+    dense check ``report``: the tables, controller.json, the check of the paper's controller on the
+    same grid, the figures and the manifest (shared by the automatic design and the studio's save)."""
+    import pandas as pd
+
+    from workbench.design import check, controller_dict
+    from workbench.pipelines.figures.design import closed_loop_envelopes, nichols_bounds, step_envelope
+
+    tic = time.perf_counter()
     g_paper, f_paper = paper_controllers()
     report_paper = check(family, g_paper, f_paper, spec, grid=grid)
-    timings["check_s"] = time.perf_counter() - tic
-    cost, hf = shaped.cost, shaped.hf_gain
+    timings["check_s"] = timings.get("check_s", 0.0) + time.perf_counter() - tic
+    cost, hf = cost if cost is not None else _feedback_cost(family, G, spec.ts_s)
     cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
     comparison = pd.DataFrame([
         {"controller": "designed", "passed": report.passed, "n_failed": len(report.failed()),
@@ -148,8 +166,7 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
         {"controller": "paper Eq. (8)/(9)", "passed": report_paper.passed, "n_failed": len(report_paper.failed()),
          "noise_rms_gain_duty_per_n": cost_paper, "hf_gain_duty_per_n": hf_paper},
     ])
-    ctrl = controller_dict(shaped.G, pf.F, spec.ts_s, structure_params={
-        "G": shaped.structure_params(), "F": pf.structure_params()})
+    ctrl = controller_dict(G, F, spec.ts_s, structure_params=structure_params)
     art = Artefacts()
     art.table("bounds", bnd.to_frame(), units={"omega_rad_s": "rad/s", "phase_deg": "deg",
                                                "lo_db": "dB", "hi_db": "dB"})
@@ -165,28 +182,32 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
     art.json["check"] = report.to_dict()
     art.json["check_paper"] = report_paper.to_dict()
     tic = time.perf_counter()
-    for name, fig, caption in (
-        ("fig_nichols.png", nichols_bounds(bnd, G=shaped.G, family=family),
+    figures = [
+        ("fig_nichols.png", nichols_bounds(bnd, G=G, family=family),
          "Bounds of every design frequency and the shaped nominal loop on the Nichols chart (the paper's Fig. 15)"),
         ("fig_closed_loop.png", closed_loop_envelopes(report, with_prefilter=False),
          "Closed-loop magnitude envelope over the family without the prefilter, against Tu/Tl (Fig. 13)"),
-        ("fig_closed_loop_prefilter.png", closed_loop_envelopes(report, with_prefilter=True),
-         "Closed-loop magnitude envelope with the prefilter, against Tu/Tl (Fig. 14)"),
-        ("fig_step_envelope.png", step_envelope(report),
-         "Step responses of F T over the family inside the Tl/Tu envelope (Fig. 12)"),
-        ("fig_nichols_paper.png", nichols_bounds(bnd, G=g_paper, family=family),
-         "The same bounds with the paper's published G (Eq. 8)"),
-    ):
+    ]
+    if F is not None:
+        figures += [
+            ("fig_closed_loop_prefilter.png", closed_loop_envelopes(report, with_prefilter=True),
+             "Closed-loop magnitude envelope with the prefilter, against Tu/Tl (Fig. 14)"),
+            ("fig_step_envelope.png", step_envelope(report),
+             "Step responses of F T over the family inside the Tl/Tu envelope (Fig. 12)"),
+        ]
+    figures.append(("fig_nichols_paper.png", nichols_bounds(bnd, G=g_paper, family=family),
+                    "The same bounds with the paper's published G (Eq. 8)"))
+    for name, fig, caption in figures:
         art.figure(name, figure_png(fig), caption)
     timings["figures_s"] = time.perf_counter() - tic
     art.manifest.update({
         "family": fam_info,
-        "structure": options.structure,
+        "structure": structure,
         "passed": report.passed,
         "failed_specs": [r.spec for r in report.failed()],
         "paper_failed_specs": [r.spec for r in report_paper.failed()],
         "cost": {"designed": [cost, hf], "paper": [cost_paper, hf_paper]},
-        "loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s, "rounds": shaped.rounds},
+        **extra,
         "timings_s": timings,
         "report_tables": ["comparison", "check", "check_paper"],
         "notes": _notes(report, report_paper),
@@ -212,6 +233,20 @@ def _notes(report, report_paper) -> list[str]:
 
 def check_command(store: Store, *, family: str, controller: str, spec: str, n_omega: int):
     """``workbench design check``: any family with any controller (``paper`` for the published one)."""
+    if controller == "paper":
+        G, F = paper_controllers()
+    else:
+        vid = store.resolve(controller)
+        v = store.load(vid)
+        if "controller" not in v.json:
+            raise PipelineError(f"{vid} has no controller.json (a {v.info['stage']} version)")
+        G, F = controller_tfs(v.json["controller"])
+    return check_controllers(store, family=family, G=G, F=F, spec=spec, n_omega=n_omega)
+
+
+def check_controllers(store: Store, *, family: str, G, F, spec: str, n_omega: int):
+    """The dense check of controller ``G`` and prefilter ``F`` (or None) over ``family`` ('paper' or
+    an identify version) against ``spec`` ('paper' or a TOML file): ``design check`` and the studio."""
     from workbench.design import check
 
     if n_omega < 2:
@@ -223,15 +258,52 @@ def check_command(store: Store, *, family: str, controller: str, spec: str, n_om
     n_plants = len(next(iter(fam.samples(n_edge=30, n_interior=100, rng=np.random.default_rng(1)).values())))
     require_memory(f"a dense check over {n_plants} plants x {n_omega} frequencies", 12 * 16.0 * n_plants * n_omega)
     sp = load_spec(spec)
-    if controller == "paper":
-        G, F = paper_controllers()
-    else:
-        vid = store.resolve(controller)
-        v = store.load(vid)
-        if "controller" not in v.json:
-            raise PipelineError(f"{vid} has no controller.json (a {v.info['stage']} version)")
-        G, F = controller_tfs(v.json["controller"])
     return check(fam, G, F, sp, n_omega=n_omega)
+
+
+def design_by_hand(store: Store, family_ref: str, spec_ref: str, G, F, *, structure_params: dict,
+                   problem: tuple | None = None, force: bool = False) -> StageResult:
+    """A design version for a hand-made ``G`` and ``F`` (or None), as the studio saves it.
+
+    The parameters record the controller (``structure_params``, e.g. the studio's element lists,
+    and the coefficients), the lineage points at the family's version; the version is checked
+    exactly as the design stage checks its own (the same dense grid, the paper's controller on
+    it, the same tables and figures), and carries the check's result (``passed`` in the manifest,
+    a ``check failed: ...`` label). ``problem``: the (templates, bounds) of this family and spec
+    when the caller has them already (they are a deterministic function of family and spec)."""
+    from workbench.design import tf_coeffs
+
+    source, inputs = family_source(store, family_ref)
+    coeffs = {"G": [c.tolist() for c in tf_coeffs(G)], "F": None if F is None else [c.tolist() for c in tf_coeffs(F)]}
+    params = {"family": source, **spec_key(spec_ref), "structure": "hand", "controller": coeffs,
+              "elements": structure_params}
+    return execute(store, STAGE_DEF, params, inputs,
+                   lambda: _compute_by_hand(store, family_ref, spec_ref, G, F, structure_params, problem),
+                   force=force)
+
+
+def _compute_by_hand(store: Store, family_ref: str, spec_ref: str, G, F, structure_params: dict,
+                     problem: tuple | None) -> Artefacts:
+    from workbench.design import CheckGrid, bounds, check, templates
+
+    family, fam_info, _inputs = load_family(store, family_ref)
+    spec = load_spec(spec_ref)
+    timings = {}
+    if problem is not None:
+        tpl, bnd = problem
+    else:
+        tic = time.perf_counter()
+        tpl = templates(family, spec.omegas_rad_s)
+        timings["templates_s"] = time.perf_counter() - tic
+        tic = time.perf_counter()
+        bnd = bounds(tpl, spec)
+        timings["bounds_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    grid = CheckGrid.of(family, spec)
+    report = check(family, G, F, spec, grid=grid)
+    timings["check_s"] = time.perf_counter() - tic
+    return _artefacts(family, fam_info, spec, tpl, bnd, G, F, report, grid, timings, cost=None,
+                      structure_params=structure_params, structure="hand", extra={"made_by": "studio"})
 
 
 def controller_tfs(d: dict):

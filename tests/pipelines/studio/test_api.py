@@ -1,0 +1,146 @@
+"""The studio's JSON API through FastAPI's TestClient: the token guard, the design problem, the
+readouts, the check (the same document as ``workbench design check --json``), tables and save."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from typer.testing import CliRunner
+
+from tests.pipelines.studio.conftest import TOKEN
+
+
+def _paper_polys():
+    from workbench.design import tf_coeffs
+    from workbench.design.paper import paper_f, paper_g
+
+    return [c.tolist() for c in tf_coeffs(paper_g())], [c.tolist() for c in tf_coeffs(paper_f())]
+
+
+def test_requests_without_the_token_get_401(client, studio_store):
+    bare = TestClient(client.app)
+    for path in ("/", "/api/versions", "/openapi.json", "/static/studio.js", "/vendor/plotly.min.js"):
+        assert bare.get(path).status_code == 401, path
+        assert bare.get(path, headers={"X-Workbench-Token": "wrong"}).status_code == 401, path
+    assert bare.get("/api/versions", params={"token": TOKEN[:-1]}).status_code == 401
+    # the token in the query once sets a cookie: the next request needs nothing else
+    r = bare.get("/", params={"token": TOKEN})
+    assert r.status_code == 200 and "Nichols" not in r.text and "studio.js" in r.text
+    assert bare.get("/api/versions").status_code == 200
+    assert "/api/check" in client.get("/openapi.json").json()["paths"]
+
+
+def test_versions_and_a_paginated_table_with_units(client, studio_store):
+    _root, vid = studio_store
+    rows = client.get("/api/versions").json()
+    assert vid in [r["id"] for r in rows]
+    assert client.get("/api/versions", params={"stage": "design"}).json() == [] or all(
+        r["stage"] == "design" for r in client.get("/api/versions", params={"stage": "design"}).json())
+    assert client.get("/api/versions", params={"status": "aborted"}).json() == []
+    info = client.get(f"/api/versions/{vid}").json()
+    assert info["tables"] == ["steps"] and all("path" not in a for a in info["artefacts"])
+    t = client.get(f"/api/versions/{vid}/tables/steps", params={"offset": 1, "limit": 1}).json()
+    assert t["total"] == 3 and t["rows"] == [[0.01, 1.5]] and t["units"] == {"t_s": "s", "force_n": "N"}
+    assert client.get(f"/api/versions/{vid}/tables/nope").status_code == 400
+    assert client.get("/api/versions/nosuchid").status_code in (400, 404)
+
+
+def test_problem_has_closed_bounds_nominal_plant_and_the_papers_G(paper_problem):
+    from workbench.design.paper import PAPER_DESIGN_OMEGAS_RAD_S, paper_g
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    p = paper_problem
+    assert p["omegas_rad_s"] == list(PAPER_DESIGN_OMEGAS_RAD_S)
+    assert set(p["specs"]) == {"robust_stability", "sensitivity", "tracking", "combined"}
+    for xs, ys in p["regions"]["combined"]:  # every region is a closed polygon
+        assert len(xs) == len(ys) > 3
+        pts = [(x, y) for x, y in zip(xs, ys, strict=True) if x is not None]
+        assert pts[0] == pts[-1] or (xs[-1] is None and (xs[0], ys[0]) in pts)
+    w = np.array(p["omegas_rad_s"])
+    g = np.asarray(paper_g()(1j * w), dtype=complex).ravel()
+    np.testing.assert_allclose(response_of_elements(p["G"], w), g, rtol=1e-9)
+    assert len(p["nominal"]["design"]["re"]) == len(w)
+
+
+def test_readouts_are_the_bounds_violation_depth(client, paper_problem):
+    from workbench.design import bounds, templates
+    from workbench.design.paper import paper_family, paper_g, paper_spec
+
+    r = client.post("/api/readouts", json={"family": "paper", "spec": "paper", "G": {"elements": paper_problem["G"]}})
+    assert r.status_code == 200, r.text
+    margins = r.json()["margin_db"]
+    # independently: the bounds' own violation depth of the paper's G (the cache holds the same bounds)
+    fam, spec = paper_family(), paper_spec()
+    bnd = bounds(templates(fam, spec.omegas_rad_s), spec)
+    loop = np.asarray(paper_g()(1j * bnd.omegas_rad_s), dtype=complex).ravel() * bnd.nominal_response
+    for name in ("robust_stability", "sensitivity", "tracking", "combined"):
+        want = -bnd.violation_db(loop, name)
+        got = np.array([np.inf if v is None else v for v in margins[name]])
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_check_endpoint_equals_design_check_json(client, studio_store):
+    from workbench.pipelines.cli import app
+
+    root, _ = studio_store
+    res = CliRunner().invoke(app, ["--store", str(root), "design", "check", "--family", "paper",
+                                   "--controller", "paper", "--spec", "paper", "--json"])
+    assert res.exit_code in (0, 3), res.output
+    cli_doc = json.loads(res.stdout)
+    g, f = _paper_polys()
+    r = client.post("/api/check", json={"family": "paper", "spec": "paper", "G": {"num": g[0], "den": g[1]},
+                                        "F": {"num": f[0], "den": f[1]}})
+    assert r.status_code == 200, r.text
+    assert r.json() == cli_doc
+    assert (res.exit_code == 0) == cli_doc["passed"]
+
+
+@pytest.mark.parametrize("body", [
+    {"G": {"elements": [{"kind": "real_zero", "w": 0}]}},
+    {"G": {"elements": [{"kind": "gain"}]}},
+    {"G": {"elements": []}},
+    {"G": {"num": [1.0], "den": [0.0]}},
+    {"G": {}},
+    {"family": "nosuch", "G": {"elements": [{"kind": "gain", "k": 1.0}]}},
+])
+def test_bad_controllers_are_400_not_500(client, paper_problem, body):
+    for path in ("/api/readouts", "/api/check"):
+        r = client.post(path, json=body)
+        assert r.status_code in (400, 404, 422), (path, r.status_code, r.text)
+        assert "Traceback" not in r.text
+
+
+def test_save_publishes_a_checked_design_version(client, studio_store, paper_problem):
+    from workbench.datasets import Store
+    from workbench.pipelines.cli import app
+
+    root, _ = studio_store
+    g = [dict(e) for e in paper_problem["G"]]
+    g[0]["k"] *= 1.1  # a hand-made change of the paper's G
+    r = client.post("/api/designs", json={"family": "paper", "spec": "paper", "G": {"elements": g},
+                                          "F": {"elements": paper_problem["F"]}})
+    assert r.status_code == 200, r.text
+    saved = r.json()
+    check = client.post("/api/check", json={"family": "paper", "spec": "paper", "G": {"elements": g},
+                                            "F": {"elements": paper_problem["F"]}}).json()
+    assert saved["passed"] == check["passed"]
+    assert saved["failed_specs"] == [row["spec"] for row in check["rows"] if row["checked"] and not row["passed"]]
+    store = Store(root, create=False)
+    cat = store.catalog()
+    row = cat[cat["id"] == saved["id"]].iloc[0]
+    assert row["stage"] == "design" and row["params"]["structure"] == "hand" and row["inputs"] == []
+    assert row["params"]["elements"]["G"] == g
+    v = store.load(saved["id"])
+    assert v.json["check"] == check and v.manifest["passed"] == check["passed"]
+    assert "controller" in v.json and "bounds" in v.tables
+    ls = CliRunner().invoke(app, ["--store", str(root), "ls"])
+    assert saved["id"] in ls.stdout
+    # the version opens in the shaping view with the saved G
+    p = client.get("/api/problem", params={"version": saved["id"]}).json()
+    w = np.array(p["omegas_rad_s"])
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    np.testing.assert_allclose(response_of_elements(p["G"], w), response_of_elements(g, w), rtol=1e-8)
