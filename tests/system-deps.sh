@@ -2,6 +2,7 @@
 # The system tools the test suite needs, found or installed (Debian packages), so that no test skips:
 #   cc + make   the C99 reference rig side (rig/c) is built and run by tests/rig/test_c_rig.py
 #   node + npm  the independent MCAP reader (@mcap/core, tests/js) that validates the store's files
+#   chromium    the studio's browser tests (Playwright drives the system's Chromium; no browser download)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 missing=()
@@ -9,6 +10,7 @@ command -v cc >/dev/null 2>&1 || missing+=(gcc libc6-dev)
 command -v make >/dev/null 2>&1 || missing+=(make)
 command -v node >/dev/null 2>&1 || missing+=(nodejs)
 command -v npm >/dev/null 2>&1 || missing+=(npm)
+command -v chromium >/dev/null 2>&1 || missing+=(chromium)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "system-deps: installing ${missing[*]}" >&2
   if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi

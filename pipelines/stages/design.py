@@ -136,7 +136,7 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
     report = pf.check if pf.check is not None else check(family, shaped.G, pf.F, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
     return _artefacts(family, fam_info, spec, tpl, bnd, shaped.G, pf.F, report, grid, timings,
-                      cost=(shaped.cost, shaped.hf_gain),
+                      feedback_cost=(shaped.cost, shaped.hf_gain),
                       structure_params={"G": shaped.structure_params(), "F": pf.structure_params()},
                       structure=options.structure,
                       extra={"loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s,
@@ -144,7 +144,7 @@ def _compute(store: Store, family_ref: str, options: DesignOptions) -> Artefacts
 
 
 def _artefacts(family, fam_info: dict, spec, tpl, bnd, G, F, report, grid, timings: dict, *,
-               cost: tuple[float, float] | None, structure_params: dict, structure: str,
+               feedback_cost: tuple[float, float] | None, structure_params: dict, structure: str,
                extra: dict) -> Artefacts:
     """Every artefact of a design version for controller ``G``, prefilter ``F`` (or None) and their
     dense check ``report``: the tables, controller.json, the check of the paper's controller on the
@@ -158,7 +158,7 @@ def _artefacts(family, fam_info: dict, spec, tpl, bnd, G, F, report, grid, timin
     g_paper, f_paper = paper_controllers()
     report_paper = check(family, g_paper, f_paper, spec, grid=grid)
     timings["check_s"] = timings.get("check_s", 0.0) + time.perf_counter() - tic
-    cost, hf = cost if cost is not None else _feedback_cost(family, G, spec.ts_s)
+    cost, hf = feedback_cost if feedback_cost is not None else _feedback_cost(family, G, spec.ts_s)
     cost_paper, hf_paper = _feedback_cost(family, g_paper, spec.ts_s)
     comparison = pd.DataFrame([
         {"controller": "designed", "passed": report.passed, "n_failed": len(report.failed()),
@@ -302,7 +302,7 @@ def _compute_by_hand(store: Store, family_ref: str, spec_ref: str, G, F, structu
     grid = CheckGrid.of(family, spec)
     report = check(family, G, F, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
-    return _artefacts(family, fam_info, spec, tpl, bnd, G, F, report, grid, timings, cost=None,
+    return _artefacts(family, fam_info, spec, tpl, bnd, G, F, report, grid, timings, feedback_cost=None,
                       structure_params=structure_params, structure="hand", extra={"made_by": "studio"})
 
 

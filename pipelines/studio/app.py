@@ -20,7 +20,6 @@ from typing import Any, Literal
 import numpy as np
 from fastapi import FastAPI, HTTPException, Query, Request
 from fastapi.responses import FileResponse, JSONResponse
-from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from workbench.pipelines.errors import PipelineError
@@ -38,6 +37,8 @@ log = logging.getLogger(__name__)
 
 TOKEN_COOKIE = "workbench_studio_token"
 TOKEN_HEADER = "x-workbench-token"
+#: the page's own files (package data of this package)
+STATIC_FILES = {"studio.js": "text/javascript", "studio.css": "text/css"}
 
 
 class Element(BaseModel):
@@ -117,9 +118,7 @@ def _static_dir() -> Path:
 
 def plotly_js() -> Path:
     """Plotly.js as the ``plotly`` wheel ships it (MIT licence; vendored, no network at run time)."""
-    import plotly
-
-    path = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+    path = Path(str(files("plotly") / "package_data" / "plotly.min.js"))
     if not path.is_file():
         raise PipelineError(f"plotly.min.js is missing from the plotly package ({path})")
     return path
@@ -180,7 +179,11 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     def vendor_plotly() -> FileResponse:
         return FileResponse(plotly_js(), media_type="text/javascript")
 
-    app.mount("/static", StaticFiles(directory=_static_dir()), name="static")
+    @app.get("/static/{name}", include_in_schema=False)
+    def static(name: str) -> FileResponse:
+        if name not in STATIC_FILES:  # a fixed set: no path from the request reaches the file system
+            raise HTTPException(404, detail=f"no static file {name!r}")
+        return FileResponse(_static_dir() / name, media_type=STATIC_FILES[name])
 
     # -- the store ---------------------------------------------------------------------------
     @app.get("/api/versions", summary="The catalog, oldest first (filter by stage, tag, status)")
