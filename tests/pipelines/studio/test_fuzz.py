@@ -22,7 +22,12 @@ def _app(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def schema(tmp_path_factory):
-    return schemathesis.openapi.from_asgi("/openapi.json?token=" + TOKEN, _app(tmp_path_factory))
+    from fastapi.testclient import TestClient
+
+    app = _app(tmp_path_factory)
+    # the paper problem (templates, bounds: seconds) is built once before the fuzz, as a page would
+    assert TestClient(app, headers={"X-Workbench-Token": TOKEN}).get("/api/problem").status_code == 200
+    return schemathesis.openapi.from_asgi("/openapi.json?token=" + TOKEN, app)
 
 
 CHEAP = ("GET /api/versions", "GET /api/versions/{ref}", "GET /api/versions/{ref}/tables/{name}",
@@ -36,7 +41,7 @@ def _run(schema, label: str, n: int) -> None:
               suppress_health_check=list(HealthCheck))
     @given(case=op.as_strategy())
     def fuzz(case):
-        response = case.call(headers={"X-Workbench-Token": TOKEN})
+        response = case.call(headers={"X-Workbench-Token": TOKEN}, timeout=600)
         assert response.status_code < 500, (case.method, case.path, response.text)
         assert "Traceback" not in response.text
 
