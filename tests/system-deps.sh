@@ -3,7 +3,7 @@
 #   cc + make   the C99 reference rig side (rig/c) is built and run by tests/rig/test_c_rig.py
 #   node + npm  the independent MCAP reader (@mcap/core, tests/js) that validates the store's files
 #   chromium    the headless browser (driven by Playwright, never a downloaded one) that renders the
-#               HTML report in tests/pipelines/stages/test_run.py
+#               HTML report (tests/pipelines/stages/test_run.py) and runs the studio's browser tests
 set -euo pipefail
 cd "$(dirname "$0")/.."
 missing=()
