@@ -303,8 +303,10 @@ def report(
     """Write one self-contained HTML report (figures embedded) of a version and its whole lineage."""
     from workbench.pipelines.stages.report import build_report
 
-    store = state(ctx).store(create=False)
-    result, path = build_report(store, version, force=force, out_dir=out)
+    st = state(ctx)
+    store = st.store(create=False)
+    result, path = build_report(store, version, force=force, out_dir=out,
+                                progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     if as_json:
         emit_json({**dataclasses.asdict(result), "of": store.resolve(version), "path": str(path)})
         return

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import html
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -435,14 +436,19 @@ def _paper_section(lin: _Lineage) -> Section | None:
     return sec
 
 
-def report_html(store: Store, ref: str) -> str:
+def report_html(store: Store, ref: str, step: Callable[[str], object] | None = None) -> str:
+    """The report of ``ref`` and its lineage as one HTML page. ``step(name)``, when given, is
+    called as each part begins (the summary, each stage's sections, the paper comparison)."""
+    step = step or (lambda name: None)
     vid = store.resolve(ref)
     lin = _Lineage(store, vid)
+    step("summary")
     sections = [_summary(lin)]
     for stage in ORDER:
         vs = lin.by_stage.get(stage)
         if not vs:
             continue
+        step(stage)
         if stage == "acquire":
             sections.append(_acquire_section(vs))
             continue
@@ -455,6 +461,7 @@ def report_html(store: Store, ref: str) -> str:
                 sections.append(_validate_section(v))
             else:
                 sections.append(_generic_section(stage, v))
+    step("paper comparison")
     paper = _paper_section(lin)
     if paper is not None:
         sections.append(paper)

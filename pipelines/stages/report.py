@@ -14,7 +14,7 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute
+from workbench.pipelines.stages.engine import Artefacts, ProgressFactory, Stage, StageResult, execute, steps
 
 if TYPE_CHECKING:
     from workbench.datasets import Store
@@ -25,19 +25,23 @@ STAGE = "report"
 STAGE_DEF = Stage(STAGE, __name__)
 
 
-def _compute(store: Store, vid: str) -> Artefacts:
+def _compute(store: Store, vid: str, progress_factory: ProgressFactory | None = None) -> Artefacts:
     from workbench.pipelines.report.build import report_html
 
     art = Artefacts()
-    art.files["report.html"] = report_html(store, vid).encode()
+    with steps(progress_factory, "report") as step:
+        art.files["report.html"] = report_html(store, vid, step=lambda name: step(name, 0.0)).encode()
     art.manifest["of"] = vid
     return art
 
 
-def build_report(store: Store, ref: str, *, force: bool = False, out_dir: Path | None = None) -> tuple[StageResult, Path]:
-    """Build (or find) the report version of ``ref`` and export it; returns (result, html path)."""
+def build_report(store: Store, ref: str, *, force: bool = False, out_dir: Path | None = None,
+                 progress_factory: ProgressFactory | None = None) -> tuple[StageResult, Path]:
+    """Build (or find) the report version of ``ref`` and export it; returns (result, html path).
+    ``progress_factory``: one progress line per part of the report while it is built."""
     vid = store.resolve(ref)
-    result = execute(store, STAGE_DEF, {"of": vid}, [vid], lambda: _compute(store, vid), force=force)
+    result = execute(store, STAGE_DEF, {"of": vid}, [vid], lambda: _compute(store, vid, progress_factory),
+                     force=force)
     src = store.artefact_path(result.id, "report.html")
     out_dir = Path(out_dir) if out_dir is not None else Path(store.root) / "reports"
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -116,7 +116,7 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
     if val.status != "complete":
         raise PipelineError(f"validation {val.id} is {val.status}: {val.reason}")
     rep, path = timed("report", lambda: build_report(store, val.id, force="report" in force,
-                                                     out_dir=report_dir))
+                                                     out_dir=report_dir, progress_factory=progress_factory))
     summary.results.append(rep)
     summary.report_path = path
     summary.summary_rows = _summary_rows(store, val.id)
