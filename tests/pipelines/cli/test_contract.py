@@ -132,7 +132,7 @@ def test_every_command_that_produces_a_result_has_json():
     import typer.main
 
     group = typer.main.get_command(app)
-    no_result = {"rig serve"}  # a server: it prints its URL and runs until stopped
+    no_result = {"rig serve", "studio"}  # servers: they print their URL and run until stopped
 
     def walk(cmd, prefix=""):
         for name, sub in cmd.commands.items():
@@ -143,7 +143,7 @@ def test_every_command_that_produces_a_result_has_json():
                 yield full, sub
 
     commands = dict(walk(group))
-    assert {"report", "tag", "export-file", "design check", "design new", "ls"} <= set(commands)
+    assert {"report", "tag", "export-file", "export", "sweep", "design check", "design new", "ls"} <= set(commands)
     missing = [name for name, cmd in commands.items() if name not in no_result
                and not any("--json" in getattr(p, "opts", ()) for p in cmd.params)]
     assert missing == []
