@@ -30,7 +30,7 @@ from workbench.pipelines import DIST_NAME
 DEFAULT_STORE = "./workbench-data"
 
 stderr = Console(stderr=True)
-stdout = Console()
+stdout = Console(soft_wrap=True)  # results never wrap: a long id or path stays on its line
 
 class _WorkbenchGroup(TyperGroup):
     """One exit-code table for every command (:class:`~workbench.pipelines.cli.output.ExitCode`).

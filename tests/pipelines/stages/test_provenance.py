@@ -71,7 +71,7 @@ def test_a_constant_of_the_paper_module_changes_exactly_the_stages_that_reach_it
           "from __future__ import annotations\n\n_EDITED_IN_A_TEST = 1.0")
     after = _versions(tree_copy)
     assert {s for s in STAGES if before[s] != after[s]} == reaching
-    assert before["report"] == after["report"]
+    assert set(STAGES) - reaching, "some stage must not reach the paper module (else the test shows nothing)"
 
 
 def test_a_module_imported_only_inside_a_function_counts(tree_copy):
