@@ -234,7 +234,7 @@ def to_mat_dict(controller_json: dict[str, Any], controller: QftController) -> d
     import control
 
     out: dict[str, Any] = {"Ts": float(controller_json["ts_s"]),
-                           "duty_limits": np.asarray(controller.coefficients()["duty_limits"], dtype=float),
+                           "duty_limits": np.asarray(controller.duty_limits, dtype=float),
                            "aw_c": np.asarray(controller.coefficients()["c"], dtype=float),
                            "units": np.array([f"{k}: {v}" for k, v in UNITS.items()], dtype=object)}
     for key in ("G", "F"):

@@ -25,14 +25,10 @@ def _controller_json(ctx: typer.Context, design_id: str) -> tuple[str, dict]:
         from workbench.design.paper import paper_f, paper_g
 
         return "paper", controller_dict(paper_g(), paper_f(), 0.01)
-    store = state(ctx).store(create=False)
-    vid = store.resolve(design_id)
-    v = store.load(vid)
-    cj = v.json.get("controller")
-    if not isinstance(cj, dict) or "G" not in cj:
-        raise PipelineError(f"{vid} has no controller.json with a G (a {v.info['stage']} version); "
-                            "give a design version")
-    return vid, cj
+    from workbench.pipelines.stages.design import design_version
+
+    v = design_version(state(ctx).store(create=False), design_id)
+    return v.id, v.json["controller"]
 
 
 @app.command("export")

@@ -237,12 +237,18 @@ def check_command(store: Store, *, family: str, controller: str, spec: str, n_om
     if controller == "paper":
         G, F = paper_controllers()
     else:
-        vid = store.resolve(controller)
-        v = store.load(vid)
-        if "controller" not in v.json:
-            raise PipelineError(f"{vid} has no controller.json (a {v.info['stage']} version)")
-        G, F = controller_tfs(v.json["controller"])
+        G, F = controller_tfs(design_version(store, controller).json["controller"])
     return check_controllers(store, family=family, G=G, F=F, spec=spec, n_omega=n_omega)
+
+
+def design_version(store: Store, ref: str):
+    """The design version ``ref`` (its ``json["controller"]`` has a G); a clear error for any other version."""
+    v = store.load(store.resolve(ref))
+    cj = v.json.get("controller")
+    if not isinstance(cj, dict) or "G" not in cj:
+        raise PipelineError(f"{v.id} has no controller.json with a G (a {v.info['stage']} version); "
+                            "give a design version")
+    return v
 
 
 def check_controllers(store: Store, *, family: str, G, F, spec: str, n_omega: int):

@@ -259,11 +259,9 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
         if version is not None:
             def from_version():
                 from workbench.design import tf_coeffs
-                from workbench.pipelines.stages.design import controller_tfs
+                from workbench.pipelines.stages.design import controller_tfs, design_version
 
-                v = st().load(version)
-                if "controller" not in v.json:
-                    raise PipelineError(f"{v.id} is a {v.stage} version without controller.json")
+                v = design_version(st(), version)
                 if v.info["params"].get("spec") != "paper":
                     raise PipelineError(f"{v.id} was designed for a spec file: open it with family and spec")
                 G, F = controller_tfs(v.json["controller"])

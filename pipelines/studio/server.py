@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import secrets
 import socket
@@ -10,17 +9,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from workbench.pipelines.errors import PipelineError
+from workbench.rig.net import is_loopback  # the rig server's rule: localhost, 127.0.0.0/8, ::1
 
 log = logging.getLogger(__name__)
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def studio_url(host: str, port: int, token: str) -> str:
