@@ -54,7 +54,7 @@ MAX_INTERVALS = 12
 FINE_STEP_DB = 0.5
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _push(lo, hi, m, a, b):
     # neighbouring template points usually forbid overlapping intervals: extend the last one
     # (exact, the union of overlapping intervals is an interval) so that few are left to sort
@@ -204,7 +204,7 @@ def _quad_leaf_data(A, beta, C, theta, starts):  # pragma: no cover - numba
     return kind, th_lo, th_hi, t2_min, t2_max, h_max, e_min
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _kappa_max(phi, lo, hi):  # pragma: no cover - numba
     # largest -cos over [phi + lo, phi + hi] (hi - lo <= pi): 1 if an odd multiple of pi is inside
     x = math.pi - phi - lo
@@ -214,7 +214,7 @@ def _kappa_max(phi, lo, hi):  # pragma: no cover - numba
     return -min(math.cos(phi + lo), math.cos(phi + hi))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _solve_push(a, b, c, lo, hi, m):  # pragma: no cover - numba
     # push the g > 0 where a g^2 + b g + c < 0 (exact roots)
     scale = abs(a) + abs(b) + abs(c)
@@ -249,7 +249,7 @@ def _solve_push(a, b, c, lo, hi, m):  # pragma: no cover - numba
     return m
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sort_merge(lo, hi, m, out_lo, out_hi, factor):  # pragma: no cover - numba
     # union of the m intervals (lo, hi), gaps up to the relative ``factor`` closed; returns count
     order = np.argsort(lo[:m])
@@ -405,7 +405,7 @@ def _extreme_distances(px, py, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts
     return dmin, dmax
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _spread_at(gdb, cphi, sphi, x, y, lcx, lcy, lr, gcx, gcy, gr, starts, gstarts, glo, ghi):  # pragma: no cover - numba
     # 1/|T| = |1 + 1/L| = |z + g e^{j phi}| / g with z = 1/q: the spread of 20 log|T| over the
     # template is 20 log10(dmax / dmin), the extreme distances from -g e^{j phi} to the z's

@@ -55,7 +55,39 @@ class SourceTree:
         self._files: dict[str, list[Path]] = {}
         self._names: dict[Path, str] = {}
         self._scans: dict[str, dict[str, list]] = {}
+        self._data: dict[str, list[Path]] = {}
+        self._indexed = False
         self._cache = _ScanCache.load()
+
+    def _index(self) -> None:
+        """One walk over the roots: the files of every module, their relative names and the
+        package data (``defaults/*``) -- so that the closure never stats a file twice."""
+        if self._indexed:
+            return
+        self._indexed = True
+        for pkg, root in self.roots.items():
+            top = str(root)
+            for dirpath, dirnames, filenames in os.walk(top):
+                dirnames[:] = [d for d in dirnames if d != "__pycache__"]
+                rel = os.path.relpath(dirpath, top)
+                parts = [] if rel == "." else rel.split(os.sep)
+                here = Path(dirpath)
+                if parts and parts[-1] == "defaults":
+                    owner = ".".join(["workbench", pkg, *parts[:-1]])
+                    for name in sorted(filenames):
+                        path = here / name
+                        self._data.setdefault(owner, []).append(path)
+                        self._names[path] = "/".join([pkg, *parts, name])
+                    continue
+                package = ".".join(["workbench", pkg, *parts])
+                if "__init__.py" in filenames:
+                    self._files[package] = [here / n for n in ("__init__.py", "__init__.pyi") if n in filenames]
+                for name in filenames:
+                    stem, ext = os.path.splitext(name)
+                    if ext == ".py" and stem != "__init__":
+                        self._files.setdefault(f"{package}.{stem}", [here / name])
+                    if ext in (".py", ".pyi"):
+                        self._names[here / name] = "/".join([pkg, *parts, name])
 
     def read(self, path: Path) -> bytes:
         data = self._bytes.get(path)
@@ -78,20 +110,8 @@ class SourceTree:
     # -- where a module lives -------------------------------------------------------------------
     def files_of(self, module: str) -> list[Path]:
         """The source file(s) of ``module`` (``__init__.py`` and its ``.pyi`` stub for a package)."""
-        files = self._files.get(module)
-        if files is None:
-            files = self._files[module] = self._find_files(module)
-        return files
-
-    def _find_files(self, module: str) -> list[Path]:
-        parts = module.split(".")
-        if len(parts) < 2 or parts[0] != "workbench" or parts[1] not in self.roots:
-            return []
-        base = self.roots[parts[1]].joinpath(*parts[2:])
-        if (base / "__init__.py").is_file():
-            return [p for p in (base / "__init__.py", base / "__init__.pyi") if p.is_file()]
-        file = base.with_suffix(".py")
-        return [file] if file.is_file() else []
+        self._index()
+        return self._files.get(module, [])
 
     def is_package(self, module: str) -> bool:
         files = self.files_of(module)
@@ -99,6 +119,7 @@ class SourceTree:
 
     def relative_name(self, path: Path) -> str:
         """``rig/sim.py``: the same for an editable install, a wheel or a copy of the tree."""
+        self._index()
         name = self._names.get(path)
         if name is None:
             for pkg, root in self.roots.items():
@@ -174,7 +195,7 @@ class SourceTree:
         for mod in seen:
             files.update(self.files_of(mod))
             if self.is_package(mod):  # package data shipped beside the modules
-                files.update(p for p in self.files_of(mod)[0].parent.glob("defaults/*") if p.is_file())
+                files.update(self._data.get(mod, ()))
         return sorted(files, key=self.relative_name)
 
     def digest(self, module: str) -> str:
@@ -217,6 +238,7 @@ class _ScanCache:
     def __init__(self, path: Path | None, entries: dict[str, dict[str, list]]):
         self.path = path
         self.entries = entries
+        self.used: set[str] = set()
         self.dirty = False
 
     @classmethod
@@ -232,15 +254,21 @@ class _ScanCache:
         return cls(path, entries)
 
     def get(self, key: str) -> dict[str, list] | None:
-        return self.entries.get(key)
+        scan = self.entries.get(key)
+        if scan is not None:
+            self.used.add(key)
+        return scan
 
     def put(self, key: str, scan: dict[str, list]) -> None:
         self.entries[key] = scan
+        self.used.add(key)
         self.dirty = True
 
     def save(self) -> None:
         if not self.dirty or self.path is None:
             return
+        if len(self.entries) > 2 * len(self.used) + 500:  # scans of files long since edited
+            self.entries = {k: v for k, v in self.entries.items() if k in self.used}
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
@@ -277,12 +305,18 @@ def code_version(module: str, *, tree: SourceTree | None = None) -> str:
     experiment of a campaign); a given ``tree`` is always read afresh."""
     if tree is None:
         return _installed_code_version(module)
-    return f"{dist_version(DIST_NAME)}+{tree.digest(module)[:12]}"
+    return f"{_dist_version()}+{tree.digest(module)[:12]}"
+
+
+@functools.cache
+def _dist_version() -> str:
+    # read once per process: importlib.metadata parses the METADATA file on every call
+    return dist_version(DIST_NAME)
 
 
 @functools.cache
 def _installed_code_version(module: str) -> str:
-    return f"{dist_version(DIST_NAME)}+{_installed_tree().digest(module)[:12]}"
+    return f"{_dist_version()}+{_installed_tree().digest(module)[:12]}"
 
 
 def environment() -> dict[str, str]:
