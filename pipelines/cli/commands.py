@@ -100,10 +100,29 @@ def identify(
     acquisitions: list[str] = typer.Argument(None, help="Acquisition version ids (prefixes, tags) to identify."),
     structure: str = typer.Option("P2", "--structure", help="Model structure: P1, P2, P2D, P2Z, P2U."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence of the family envelope."),
-    import_file: Path = typer.Option(None, "--import", help="Identify an external record (CSV, .dat, .mat)."),
-    ts_s: float = typer.Option(None, "--ts-s", help="Sample period of the imported record, s."),
-    input_col: str = typer.Option(None, "--input-col", help="Input column (name or 0-based index)."),
-    output_col: str = typer.Option(None, "--output-col", help="Output column (name or 0-based index)."),
+    import_file: Path = typer.Option(
+        None, "--import", help="Identify an external record: CSV, .dat, .mat, parquet or MCAP (a workbench "
+                               "recording included)."),
+    ts_s: float = typer.Option(None, "--ts-s", help="Sample period of the imported record, s (default: from "
+                                                    "--time or the MCAP log times)."),
+    input_col: str = typer.Option(None, "--input-col", "--input",
+                                  help="Input: column (name or 0-based index), .mat variable, or MCAP channel "
+                                       "(/rig/command/duty) or channel:field."),
+    output_col: str = typer.Option(None, "--output-col", "--output",
+                                   help="Output: column, variable, or MCAP channel or channel:field."),
+    time_col: str = typer.Option(None, "--time", help="Time column of the imported record (s; ns/us/ms when its "
+                                                      "name ends in _ns/_us/_ms or parquet says so)."),
+    time_tolerance: float = typer.Option(
+        0.01, "--time-tolerance", help="Largest deviation of a time step from the sample period, a fraction of it."),
+    resample: bool = typer.Option(False, "--resample",
+                                  help="Resample a non-uniform time base onto a uniform grid (else it is refused)."),
+    estimate: str = typer.Option(None, "--estimate", help="Part to fit: START:STOP in samples (0:500) or seconds "
+                                                          "(0s:20s); an end may be empty."),
+    validate: str = typer.Option(None, "--validate", help="Part for compare and resid, same syntax (500:, 20s:); "
+                                                          "default: the estimation part."),
+    family_confidence: float = typer.Option(
+        None, "--family-confidence", help="Make the imported P2 model a plant family at this confidence (an identify "
+                                          "version that `design` takes)."),
     detrend: bool = typer.Option(True, "--detrend/--no-detrend", help="Remove the means first (imported records)."),
     force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
     as_json: bool = typer.Option(False, "--json", help="Print the result (and the models) as JSON."),
@@ -111,26 +130,36 @@ def identify(
     """Fit a process model with uncertainty to each experiment and build the plant family.
 
     Writes models.parquet, frf.parquet, family.json and the figures (measured against simulated
-    force, and the frequency responses of all experiments with their models).
+    force, and the frequency responses of all experiments with their models). With --import FILE:
+    one record, split into --estimate and --validate parts, with compare and resid tables and
+    figures; a family (and an identify version) only with --family-confidence.
     """
     from workbench.pipelines.config.campaign import IdentifyOptions
     from workbench.pipelines.config.fields import check_fields
     from workbench.pipelines.errors import PipelineError
+    from workbench.pipelines.stages.identify import ImportOptions, identify_import
     from workbench.pipelines.stages.identify import identify as run_identify
-    from workbench.pipelines.stages.identify import identify_import
 
     options = IdentifyOptions(structure=structure, confidence=confidence)
     check_fields(options, "identify")
     st = state(ctx)
     store = st.store()
+    import_only = {"--ts-s": ts_s, "--input-col": input_col, "--output-col": output_col, "--time": time_col,
+                   "--estimate": estimate, "--validate": validate, "--family-confidence": family_confidence,
+                   "--resample": resample or None}
     if import_file is not None:
         if acquisitions:
             raise PipelineError("give either acquisition ids or --import FILE, not both")
-        if ts_s is None or input_col is None or output_col is None:
-            raise PipelineError("--import needs --ts-s, --input-col and --output-col")
-        result = identify_import(store, import_file, ts_s=ts_s, input_col=input_col, output_col=output_col,
-                                 options=options, detrend=detrend, force=force)
+        if input_col is None or output_col is None:
+            raise PipelineError("--import needs --input-col and --output-col (--input/--output)")
+        imp = ImportOptions(input_col=input_col, output_col=output_col, ts_s=ts_s, time_col=time_col,
+                            time_tolerance=time_tolerance, resample=resample, estimate=estimate, validate=validate,
+                            detrend=detrend, family_confidence=family_confidence)
+        result = identify_import(store, import_file, imp, options=options, force=force)
     else:
+        given = [k for k, v in import_only.items() if v is not None]
+        if given:
+            raise PipelineError(f"{', '.join(given)} only apply with --import FILE")
         if not acquisitions:
             raise PipelineError("give at least one acquisition id (see `workbench ls --stage acquire`)")
         result = run_identify(store, acquisitions, options, force=force,

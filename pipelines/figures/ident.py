@@ -2,6 +2,8 @@
 
 * :func:`plot_fit` — measured vs simulated output with the residual below (the paper's Fig. 10)
   and the residual tests (autocorrelation, input cross-correlation, 99 % bands: MATLAB ``resid``).
+* :func:`plot_compare` — a model simulated on validation data (MATLAB ``compare``, its fit) with the
+  residual and the same residual tests computed on that data.
 * :func:`plot_frequency_responses` — FRF points of every experiment (± one standard deviation)
   with their models, magnitude and phase (the paper's Fig. 11).
 
@@ -53,6 +55,36 @@ def plot_fit(model: ProcessModel, u: np.ndarray, y: np.ndarray, *, record: int =
     ax2.set_xlabel("time [s]")
     ax2.grid(True, alpha=0.3)
     res = model.record_residuals[record] if len(model.record_residuals) > record else model.residual
+    _resid_panels(ax3, ax4, res, model.ts_s)
+    fig.tight_layout()
+    return fig
+
+
+def plot_compare(model: ProcessModel, t_s: np.ndarray, y: np.ndarray, y_sim: np.ndarray, res, fit_percent: float,
+                 *, y_label: str = "output", part: str = "validation", title: str | None = None) -> Figure:
+    """Measured ``y`` and the model's simulation ``y_sim`` at times ``t_s`` (MATLAB ``compare``, its
+    NRMSE fit ``fit_percent``), the residual, and ``res`` (a ``ResidualTest`` of that residual
+    against the input: MATLAB ``resid``) drawn as in :func:`plot_fit`."""
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y_sim = np.asarray(y_sim, dtype=float)
+    fig = plt.figure(figsize=(9, 7.5))
+    gs = fig.add_gridspec(3, 2, height_ratios=[2.4, 1.0, 1.4])
+    ax1 = fig.add_subplot(gs[0, :])
+    ax2 = fig.add_subplot(gs[1, :], sharex=ax1)
+    ax3 = fig.add_subplot(gs[2, 0])
+    ax4 = fig.add_subplot(gs[2, 1])
+    ax1.plot(t, y, lw=0.8, label=f"measured ({part})")
+    ax1.plot(t, y_sim, lw=0.8, label=f"{model.structure} simulation")
+    ax1.set_ylabel(y_label)
+    ax1.legend(loc="best", fontsize=8)
+    ax1.set_title(title or f"{model.label or model.structure} on the {part} data: fit {fit_percent:.1f} % "
+                           "(NRMSE, simulated, initial state estimated)")
+    ax1.grid(True, alpha=0.3)
+    ax2.plot(t, y - y_sim, lw=0.6, color="k")
+    ax2.set_ylabel("residual")
+    ax2.set_xlabel("time [s]")
+    ax2.grid(True, alpha=0.3)
     _resid_panels(ax3, ax4, res, model.ts_s)
     fig.tight_layout()
     return fig

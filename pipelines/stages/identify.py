@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,8 +29,9 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 STAGE = "identify"
-#: The stage of an identification of an imported record: a model but no plant family, so it never
-#: becomes ``latest:identify`` (what ``workbench design latest:identify`` needs); ``latest:identify_import``.
+#: The stage of an identification of an imported record without a plant family: it never becomes
+#: ``latest:identify`` (what ``workbench design latest:identify`` needs); ``latest:identify_import``.
+#: An import with ``--family-confidence`` carries a family and is an ``identify`` version instead.
 IMPORT_STAGE = "identify_import"
 MODEL_STRUCTURES = ("P1", "P2", "P2D", "P2Z", "P2U")
 STAGE_DEF = Stage(STAGE, __name__)
@@ -209,57 +211,172 @@ def _notes(models, fam, consistency=()) -> list[str]:
     return notes
 
 
-def identify_import(store: Store, path: Path, *, ts_s: float, input_col: str, output_col: str,
-                    options: IdentifyOptions, detrend: bool = True, force: bool = False) -> StageResult:
-    """Identify an external record (CSV, .dat, .mat) through the same fitting code.
+@dataclass(frozen=True)
+class ImportOptions:
+    """How an external record is read, split and turned into a family (``identify --import``).
 
-    With ``detrend`` the means of input and output are removed first (MATLAB's ``detrend(z, 0)``,
-    what users of ``procest`` do with such records). Every structure of :data:`MODEL_STRUCTURES` is
-    fitted and compared by AIC; the requested one is the headline model. The version's stage is
-    :data:`IMPORT_STAGE`: it carries no family, so ``latest:identify`` stays on the last identification
-    that does.
+    ``input_col``/``output_col``: columns, variables or MCAP channels (``channel:field``);
+    ``time_col``: the time column (None: ``ts_s`` must be given, or the file is an MCAP);
+    ``estimate``/``validate``: ``START:STOP`` ranges (:func:`~workbench.pipelines.io.records.parse_split`;
+    None: the whole record, and validation on the estimation part); ``family_confidence``: build a
+    plant family at that confidence from the P2 model's covariance (None: no family).
     """
-    from workbench.pipelines.io.records import read_record
+
+    input_col: str
+    output_col: str
+    ts_s: float | None = None
+    time_col: str | None = None
+    time_tolerance: float = 0.01
+    resample: bool = False
+    estimate: str | None = None
+    validate: str | None = None
+    detrend: bool = True
+    family_confidence: float | None = None
+
+
+def identify_import(store: Store, path: Path, imp: ImportOptions, *, options: IdentifyOptions,
+                    force: bool = False) -> StageResult:
+    """Identify an external record (CSV, .dat, .mat, parquet, MCAP) through the same fitting code.
+
+    The record is read (:func:`~workbench.pipelines.io.records.read_record`: time base checked,
+    resampled only on request), cut into the estimation and validation parts, and every structure
+    of :data:`MODEL_STRUCTURES` is fitted on the estimation part and compared by AIC; the requested
+    one is the headline model. With ``imp.detrend`` the estimation part's means of input and output
+    are removed from the whole record first (MATLAB's ``detrend(z, 0)``, what users of ``procest``
+    do with such records). On the validation part each model is simulated (MATLAB ``compare``:
+    initial state and offset re-estimated, the plant fixed) and the headline model's residuals are
+    tested (MATLAB ``resid``); ``compare`` and ``resid`` are stored as tables and drawn.
+
+    Without ``imp.family_confidence`` the version's stage is :data:`IMPORT_STAGE`: it carries no
+    family, so ``latest:identify`` stays on the last identification that does. With it the P2
+    model becomes a plant family (the box ``estimate -/+ z std`` at that confidence, the same
+    ``family.json`` the identify stage writes) and the version is an ``identify`` version: it
+    moves ``latest:identify`` and ``workbench design`` takes it.
+    """
+    from workbench.pipelines.io.records import RecordError, parse_split, read_record
 
     path = Path(path)
-    cols = tuple(int(c) if str(c).isdigit() else c for c in (input_col, output_col))
-    rec = read_record(path, input_col=cols[0], output_col=cols[1], ts_s=ts_s)
+    if imp.family_confidence is not None:
+        if not 0.0 < imp.family_confidence < 1.0:
+            raise PipelineError(f"--family-confidence {imp.family_confidence!r} is not allowed: expected "
+                                "0 < confidence < 1")
+        if options.structure != "P2":
+            raise PipelineError(f"--family-confidence needs --structure P2 (the plant family is a box in K, T1, "
+                                f"T2), not {options.structure}")
+    if imp.ts_s is not None and not imp.ts_s > 0:
+        raise PipelineError(f"--ts-s {imp.ts_s!r} is not allowed: expected a sample period > 0 s")
+    cols = tuple(int(c) if str(c).isdigit() else c for c in (imp.input_col, imp.output_col, imp.time_col))
+    rec = read_record(path, input_col=cols[0], output_col=cols[1], ts_s=imp.ts_s, time_col=cols[2],
+                      time_tolerance=imp.time_tolerance, resample=imp.resample)
+    if rec.ts_s is None:
+        raise PipelineError(f"{path}: no sample period: give --ts-s, or --time COL (an MCAP record carries its "
+                            "own time)")
+    n = rec.u.size
+    est = parse_split(imp.estimate, n, rec.ts_s, option="--estimate") if imp.estimate else (0, n)
+    val = parse_split(imp.validate, n, rec.ts_s, option="--validate") if imp.validate else None
+    if val is not None and imp.estimate is None:
+        raise RecordError("--validate", "needs --estimate (the part the model is fitted on)")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    params = {"file_sha256": digest, "file_name": path.name, "input_col": str(input_col),
-              "output_col": str(output_col), "ts_s": ts_s, "structure": options.structure, "detrend": detrend}
-    return execute(store, IMPORT_STAGE_DEF, params, [], lambda: _compute_import(path, rec, ts_s, output_col, options,
-                                                                         detrend), force=force, label=path.name)
+    params = {"source": "import", "file_sha256": digest, "file_name": path.name, "input_col": str(imp.input_col),
+              "output_col": str(imp.output_col), "ts_s": rec.ts_s, "time_col": imp.time_col,
+              "time_tolerance": imp.time_tolerance, "resample": imp.resample, "estimate": list(est),
+              "validate": None if val is None else list(val), "structure": options.structure,
+              "detrend": imp.detrend, "family_confidence": imp.family_confidence}
+    stage = STAGE_DEF if imp.family_confidence is not None else IMPORT_STAGE_DEF
+    return execute(store, stage, params, [], lambda: _compute_import(path, digest, rec, est, val, imp, options),
+                   force=force, label=path.name)
 
 
-def _compute_import(path: Path, rec, ts_s: float, output_col, options: IdentifyOptions, detrend: bool) -> Artefacts:
+def _compute_import(path: Path, digest: str, rec, est: tuple[int, int], val: tuple[int, int] | None, imp: ImportOptions,
+                    options: IdentifyOptions) -> Artefacts:
     import numpy as np
+    import pandas as pd
 
-    from workbench.ident import fit_p2, select_structure
-    from workbench.pipelines.figures.ident import plot_fit
+    from workbench.ident import Family, fit_p2, residual_test, select_structure
+    from workbench.pipelines.figures.ident import plot_compare, plot_fit
 
+    ts_s = float(rec.ts_s)
     u, y = np.asarray(rec.u, dtype=float), np.asarray(rec.y, dtype=float)
-    if detrend:
-        u, y = u - u.mean(), y - y.mean()
+    e0, e1 = est
+    if imp.detrend:
+        u, y = u - u[e0:e1].mean(), y - y[e0:e1].mean()
+    u_est, y_est = u[e0:e1], y[e0:e1]
+    v0, v1 = val if val is not None else est
+    u_val, y_val = u[v0:v1], y[v0:v1]
     fits = []
     for s in MODEL_STRUCTURES:
         try:
-            fits.append(fit_p2(u, y, ts_s, structure=s, label=s))
+            fits.append(fit_p2(u_est, y_est, ts_s, structure=s, label=s))
         except Exception as exc:  # noqa: BLE001 - a structure that does not fit is reported, not fatal
             log.warning("%s: %s does not fit: %s", path.name, s, exc)
     if not fits:
         raise PipelineError(f"{path}: no structure could be fitted")
     best = select_structure(fits, "aic")
     head = next((m for m in fits if m.structure == options.structure), best)
+    compared = {m.structure: m.compare(u_val, y_val, initial="estimate") for m in fits}
     table = _models_df(fits)
     table["preferred_by_aic"] = table["structure"] == best.structure
-    art = Artefacts(label=f"{path.name}: {head.structure} (AIC prefers {best.structure})")
+    table["validation_fit_percent"] = [compared[m.structure][0] for m in fits]
+    fit_val, y_sim = compared[head.structure]
+    res = residual_test(y_val - y_sim, u_val, max_lag=25)
+    t_val = np.arange(v0, v1) * ts_s
+    compare_df = pd.DataFrame({"sample": np.arange(v0, v1), "t_s": t_val, "u": u_val, "y": y_val,
+                               "y_simulated": y_sim, "residual": y_val - y_sim})
+    m = res.max_lag
+    resid_df = pd.concat([
+        pd.DataFrame({"test": "autocorrelation", "lag": np.arange(1, m + 1), "value": np.asarray(res.autocorr),
+                      "band": res.auto_band}),
+        pd.DataFrame({"test": "input cross-correlation", "lag": np.arange(-m, m + 1), "value": np.asarray(res.xcorr),
+                      "band": res.xcorr_band}),
+    ], ignore_index=True)
+    resid_df["outside"] = np.abs(resid_df["value"]) > resid_df["band"]
+    on = "validation" if val is not None else "estimation"
+    summary = pd.DataFrame([{
+        "structure": head.structure, "estimate": f"{e0}:{e1}", "validate": f"{v0}:{v1}", "compared_on": on,
+        "estimation_fit_percent": head.fit_percent, "validation_fit_percent": fit_val,
+        "resid_auto_n_outside": res.auto_n_outside, "resid_auto_band": res.auto_band,
+        "resid_xcorr_n_outside": res.xcorr_n_outside, "resid_xcorr_band": res.xcorr_band,
+        "n_lags": m, "n_validation": v1 - v0}])
+    label = f"{path.name}: {head.structure} (AIC prefers {best.structure}), {on} fit {fit_val:.1f} %"
+    art = Artefacts(label=label)
     art.table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s",
-                                      "fit_percent": "%"})
+                                      "fit_percent": "%", "validation_fit_percent": "%"})
+    art.table("compare", compare_df, units={"t_s": "s", "u": rec.input_col, "y": rec.output_col,
+                                            "y_simulated": rec.output_col, "residual": rec.output_col})
+    art.table("resid", resid_df, units={"lag": "samples"})
+    art.table("validation", summary, units={"estimation_fit_percent": "%", "validation_fit_percent": "%"})
     art.json["model"] = head.to_dict()
-    art.figure("fig_fit.png", figure_png(plot_fit(head, u, y, y_label=str(output_col))),
-               f"{path.name}: measured against simulated ({head.structure})")
-    art.manifest.update({"file": str(path), "preferred_by_aic": best.structure, "headline": head.structure,
-                         "detrended": detrend,
+    art.figure("fig_fit.png", figure_png(plot_fit(head, u_est, y_est, y_label=f"output ({rec.output_col})")),
+               f"{path.name}: measured against simulated on the estimation part {e0}:{e1} ({head.structure})")
+    art.figure("fig_compare.png", figure_png(plot_compare(head, t_val, y_val, y_sim, res, fit_val,
+                                                          y_label=f"output ({rec.output_col})", part=on)),
+               f"{path.name}: {head.structure} simulated on the {on} part {v0}:{v1} (MATLAB compare, fit "
+               f"{fit_val:.1f} %) and its residual tests with 99 % bands (MATLAB resid)")
+    notes = list(head.warnings)
+    if val is None:
+        notes.append("No --validate part: the compare fit and the residual tests are on the estimation data.")
+    elif max(e0, v0) < min(e1, v1):
+        notes.append(f"The validation part {v0}:{v1} overlaps the estimation part {e0}:{e1}.")
+    record = {"file": str(path), "input": rec.input_col, "output": rec.output_col, "ts_s": ts_s,
+              "time_source": rec.time_source, "jitter_s": rec.jitter_s, "resampled": rec.resampled,
+              "aligned": rec.aligned, "n_read": rec.n_read, "n_samples": int(u.size)}
+    if rec.resampled:
+        notes.append(f"The time base (jitter {rec.jitter_s:.3g} s) was resampled onto a uniform {ts_s:g} s grid.")
+    art.manifest.update({"file": str(path), "record": record, "preferred_by_aic": best.structure,
+                         "headline": head.structure, "detrended": imp.detrend,
+                         "estimate": [e0, e1], "validate": [v0, v1], "compared_on": on,
+                         "compare_fit_percent": fit_val,
                          "failed_structures": sorted(set(MODEL_STRUCTURES) - {m.structure for m in fits}),
-                         "report_tables": ["models"], "notes": list(head.warnings)})
+                         "report_tables": ["validation", "models"], "notes": notes})
+    if imp.family_confidence is not None:
+        p2 = next(m for m in fits if m.structure == "P2")
+        family = Family.from_models([p2], labels=[path.name], confidence=imp.family_confidence, std_kind="robust")
+        fam = family.to_dict()
+        fam["acquisitions"] = []
+        fam["meta"] = {"source": "import", "file": path.name, "file_sha256": digest, "estimate": [e0, e1]}
+        art.json["family"] = fam
+        art.manifest.update({"source": "import", "acquisitions": [], "envelope": fam["envelope"],
+                             "nominal_params": fam["nominal_params"], "merge": None})
+        notes.append(f"Plant family: the P2 model's {100 * imp.family_confidence:g} % box (estimate -/+ "
+                     f"{family.z:.3g} robust std) in K, T1, T2; `workbench design` takes this version.")
     return art
