@@ -232,6 +232,18 @@ def _read_mcap(path: Path, input_spec: str, output_spec: str):
             workbench_acq and ti.endswith("/rig/command/duty"))
 
 
+def _sniff(path: Path) -> str | None:
+    """``.mcap`` or ``.parquet`` when the file starts with that format's magic (a store object has no
+    extension), else None."""
+    with path.open("rb") as f:
+        magic = f.read(8)
+    if magic == b"\x89MCAP0\r\n":
+        return ".mcap"
+    if magic[:4] == b"PAR1":
+        return ".parquet"
+    return None
+
+
 def uniform_step(t: np.ndarray, ts_s: float | None, tolerance: float, *, where: str) -> tuple[float, float]:
     """(sample period, jitter) of time vector ``t`` (s): the period is ``ts_s`` or the median step,
     the jitter the largest deviation of a step from it. Raises :class:`RecordError` (naming
@@ -247,7 +259,7 @@ def uniform_step(t: np.ndarray, ts_s: float | None, tolerance: float, *, where: 
         i = int(np.flatnonzero(dt <= 0)[0])
         raise RecordError(where, f"the time base is not increasing: t[{i + 1}] = {t[i + 1]:.9g} s after "
                                  f"t[{i}] = {t[i]:.9g} s")
-    step = float(np.median(dt))
+    step = float(f"{float(np.median(dt)):.12g}")  # a time base in float seconds (or ns scaled) is not exact
     if ts_s is not None and abs(step - ts_s) > tolerance * ts_s:
         raise NonUniformTimeError(where, f"--ts-s {ts_s:g} s disagrees with the time base (median step {step:.6g} s)")
     period = float(ts_s) if ts_s is not None else step
@@ -303,7 +315,7 @@ def read_record(path: str | Path, *, input_col: str | int, output_col: str | int
         raise RecordError(path, f"the input and the output are the same column ({input_col!r})", input_col)
     if not 0.0 < time_tolerance < 0.5:
         raise RecordError(path, f"time tolerance {time_tolerance!r} is not allowed: expected 0 < tolerance < 0.5")
-    ext = path.suffix.lower()
+    ext = _sniff(path) or path.suffix.lower()
     t = None
     time_source = ""
     rig_duty = False

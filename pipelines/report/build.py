@@ -336,10 +336,55 @@ def _identify_section(v, lin: _Lineage) -> Section:
         sec.table(cons.drop(columns=["acquisition"], errors="ignore"), good=_good(cons))
     fam = v.json.get("family")
     drawn = False
+    if v.manifest.get("source") == "import":  # a family from an imported record: its compare and resid
+        _import_validation(sec, v)
+        _stored_figures(sec, v, skip=("fig_compare.png",))
+        return sec
     if fam and fam.get("members"):
         drawn = _identify_figures(sec, fam, lin)
     if not drawn:
         _stored_figures(sec, v)
+    return sec
+
+
+def _import_validation(sec: Section, v) -> None:
+    """The validation table of an imported record and its compare/resid figure, drawn from the
+    stored ``compare`` and ``resid`` tables (``identify --import``)."""
+    from workbench.ident import ProcessModel, ResidualTest
+    from workbench.pipelines.figures.ident import plot_compare
+
+    val, cmp_df, resid, model = (v.tables.get("validation"), v.tables.get("compare"), v.tables.get("resid"),
+                                 v.json.get("model"))
+    if val is None or cmp_df is None or resid is None or model is None:
+        return
+    sec.heading("Validation (MATLAB compare and resid)")
+    sec.table(val)
+    row = val.iloc[0]
+    auto = resid[resid["test"] == "autocorrelation"]
+    xc = resid[resid["test"] == "input cross-correlation"]
+    res = ResidualTest(n_samples=len(cmp_df), max_lag=int(row["n_lags"]), autocorr=tuple(auto["value"]),
+                       auto_band=float(row["resid_auto_band"]), auto_n_outside=int(auto["outside"].sum()),
+                       xcorr=tuple(xc["value"]), xcorr_band=float(row["resid_xcorr_band"]),
+                       xcorr_n_outside=int(xc["outside"].sum()))
+    part = str(row["compared_on"])
+    fig = plot_compare(ProcessModel.from_dict(model), cmp_df["t_s"].to_numpy(), cmp_df["y"].to_numpy(),
+                       cmp_df["y_simulated"].to_numpy(), res, float(row["validation_fit_percent"]), part=part,
+                       y_label=f"output ({v.manifest.get('record', {}).get('output', '')})")
+    sec.svg_figure(figure_svg(fig), f"{row['structure']} simulated on the {part} part {row['validate']} (MATLAB "
+                   f"compare: NRMSE fit {number(float(row['validation_fit_percent']))} %), the residual, its "
+                   "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid)",
+                   fig_id=f"fig-compare-{v.info['id']}")
+
+
+def _import_section(v) -> Section:
+    sec = Section(TITLES["identify_import"], anchor=f"identify_import-{v.info['id']}")
+    _notes(sec, v)
+    _import_validation(sec, v)
+    models = v.tables.get("models")
+    if models is not None:
+        sec.heading("models")
+        sec.table(models, good=_good(models))
+    _stored_figures(sec, v, skip=("fig_compare.png",) if v.tables.get("compare") is not None else ())
     return sec
 
 
@@ -459,6 +504,8 @@ def report_html(store: Store, ref: str, step: Callable[[str], object] | None = N
                 sections.append(_design_section(v, lin))
             elif stage == "validate":
                 sections.append(_validate_section(v))
+            elif stage == "identify_import":
+                sections.append(_import_section(v))
             else:
                 sections.append(_generic_section(stage, v))
     step("paper comparison")
