@@ -189,8 +189,11 @@ def _consistency_row(c) -> dict:
 def _models_df(models) -> pd.DataFrame:
     import pandas as pd
 
+    nan = float("nan")
     return pd.DataFrame([{"label": m.label, "structure": m.structure, "k": m.k, "t1_s": m.t1_s, "t2_s": m.t2_s,
                           "td_s": m.td_s, "tz_s": m.tz_s, "zeta": m.zeta, "wn_rad_s": m.wn_rad_s,
+                          "k_std": m.std.get("k", nan), "t1_s_std": m.std.get("t1_s", nan),
+                          "t2_s_std": m.std.get("t2_s", nan), "td_s_std": m.std.get("td_s", nan),
                           "fit_percent": m.fit_percent, "aic": m.aic, "bic": m.bic,
                           "warnings": "; ".join(m.warnings)} for m in models])
 
@@ -339,8 +342,9 @@ def _compute_import(path: Path, digest: str, rec, est: tuple[int, int], val: tup
         "n_lags": m, "n_validation": v1 - v0}])
     label = f"{path.name}: {head.structure} (AIC prefers {best.structure}), {on} fit {fit_val:.1f} %"
     art = Artefacts(label=label)
-    art.table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s",
-                                      "fit_percent": "%", "validation_fit_percent": "%"})
+    art.table("models", table, units={"k": "", "t1_s": "s", "t2_s": "s", "td_s": "s", "tz_s": "s", "t1_s_std": "s",
+                                      "t2_s_std": "s", "td_s_std": "s", "fit_percent": "%",
+                                      "validation_fit_percent": "%"})
     art.table("compare", compare_df, units={"t_s": "s", "u": rec.input_col, "y": rec.output_col,
                                             "y_simulated": rec.output_col, "residual": rec.output_col})
     art.table("resid", resid_df, units={"lag": "samples"})
