@@ -244,6 +244,12 @@ def _sniff(path: Path) -> str | None:
     return None
 
 
+def _median_step(t: np.ndarray) -> float:
+    """The median time step, to 12 significant digits (a time base in float seconds, or in ns
+    scaled to seconds, is not exact: 0.01 s must not become 0.009999999999999787 s)."""
+    return float(f"{float(np.median(np.diff(t))):.12g}")
+
+
 def uniform_step(t: np.ndarray, ts_s: float | None, tolerance: float, *, where: str) -> tuple[float, float]:
     """(sample period, jitter) of time vector ``t`` (s): the period is ``ts_s`` or the median step,
     the jitter the largest deviation of a step from it. Raises :class:`RecordError` (naming
@@ -259,7 +265,7 @@ def uniform_step(t: np.ndarray, ts_s: float | None, tolerance: float, *, where: 
         i = int(np.flatnonzero(dt <= 0)[0])
         raise RecordError(where, f"the time base is not increasing: t[{i + 1}] = {t[i + 1]:.9g} s after "
                                  f"t[{i}] = {t[i]:.9g} s")
-    step = float(f"{float(np.median(dt)):.12g}")  # a time base in float seconds (or ns scaled) is not exact
+    step = _median_step(t)
     if ts_s is not None and abs(step - ts_s) > tolerance * ts_s:
         raise NonUniformTimeError(where, f"--ts-s {ts_s:g} s disagrees with the time base (median step {step:.6g} s)")
     period = float(ts_s) if ts_s is not None else step
@@ -387,7 +393,7 @@ def read_record(path: str | Path, *, input_col: str | int, output_col: str | int
         except NonUniformTimeError:
             if not resample:
                 raise
-            step = float(np.median(np.diff(t))) if ts_s is None else float(ts_s)
+            step = _median_step(t) if ts_s is None else float(ts_s)
             jitter = float(np.max(np.abs(np.diff(t) - step)))
             t, u, y = resample_uniform(t, u, y, step)
             ts_s, resampled = step, True

@@ -268,8 +268,12 @@ def identify_import(store: Store, path: Path, imp: ImportOptions, *, options: Id
                                 f"T2), not {options.structure}")
     if imp.ts_s is not None and not imp.ts_s > 0:
         raise PipelineError(f"--ts-s {imp.ts_s!r} is not allowed: expected a sample period > 0 s")
-    cols = tuple(int(c) if str(c).isdigit() else c for c in (imp.input_col, imp.output_col, imp.time_col))
-    rec = read_record(path, input_col=cols[0], output_col=cols[1], ts_s=imp.ts_s, time_col=cols[2],
+
+    def col(c: str) -> str | int:
+        return int(c) if c.isdigit() else c
+
+    rec = read_record(path, input_col=col(imp.input_col), output_col=col(imp.output_col), ts_s=imp.ts_s,
+                      time_col=None if imp.time_col is None else col(imp.time_col),
                       time_tolerance=imp.time_tolerance, resample=imp.resample)
     if rec.ts_s is None:
         raise PipelineError(f"{path}: no sample period: give --ts-s, or --time COL (an MCAP record carries its "
