@@ -1,3 +1,3 @@
 """Conversions between the libraries' objects and the store's files: rig recordings to and from
 MCAP channels and parquet tables (``rigio``), and records of other people's experiments
-(CSV, .dat, .mat) for ``identify --import`` (``records``)."""
+(CSV, .dat, .mat, parquet, MCAP) for ``identify --import`` (``records``)."""
