@@ -117,6 +117,7 @@ def test_the_workbench_samples_parquet_with_its_ns_time_column(rig_record):
         assert abs(mine[p] - stage[p]) < 0.01 * stage[f"{p}_std"], p
 
 
+@pytest.mark.slow
 def test_an_imported_model_designed_end_to_end(rig_record, tmp_path):
     """identify --import ... --family-confidence 0.95 is an identify version with the family.json
     the identify stage writes; `workbench design` on it (the fastest structure, pi_lead) works."""
