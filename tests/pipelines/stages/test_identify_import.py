@@ -150,6 +150,13 @@ def test_an_imported_model_designed_end_to_end(rig_record, tmp_path):
     assert d.info["inputs"] == [idn["id"]]
     assert d.manifest["family"]["envelope"] == fam["envelope"]
     assert "G" in d.json["controller"]
+    # one experiment's box is narrow: the designed G and F hold every spec over it, and `design
+    # check` with this family and that controller says so (exit 0)
+    assert d.json["check"]["passed"] and d.manifest["failed_specs"] == []
+    out = _wb(store, "design", "check", "--family", idn["id"], "--controller", dsg["id"], "--n-omega", "500",
+              "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["passed"] is True
     # the lineage report shows the import's compare/resid figure in its identification section
     out = _wb(store, "report", dsg["id"], "--out", str(tmp_path / "rep"))
     assert out.returncode == 0, out.stderr
