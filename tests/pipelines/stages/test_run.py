@@ -140,9 +140,20 @@ def test_report_embeds_every_figure(campaign_store):
     assert "QFT against" in html and "Lineage" in html
 
 
-def test_killed_run_resumes_from_the_last_published_version(tmp_path):
-    """SIGKILL the campaign once its first experiment is published; the rerun reuses it."""
+def test_killed_run_resumes_from_the_last_published_version(campaign_store, tmp_path):
+    """SIGKILL the campaign once a stage has been published in this run; the rerun reuses it.
+
+    The store starts as a copy of the module's campaign without its validation and report (so the
+    killed run computes the validation, publishes it and is killed while the report is built: the
+    rerun must find the validation and everything before it in the cache)."""
+    import shutil
+
+    src, summary = campaign_store
     root = tmp_path / "store"
+    shutil.copytree(src, root)
+    val_id = next(r["id"] for r in summary["results"] if r["stage"] == "validate")
+    Store(root).remove(val_id, cascade=True)
+    kept = set(Store(root).catalog()["id"])
     env = {**os.environ, **ENV, "WORKBENCH_STORE": str(root)}
     proc = subprocess.Popen([sys.executable, "-m", "workbench.pipelines", "-q", "run", "short"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -150,21 +161,21 @@ def test_killed_run_resumes_from_the_last_published_version(tmp_path):
     published: list[str] = []
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if (root / "catalog.sqlite").exists():
-                cat = Store(root).catalog()
-                published = list(cat[cat["stage"] == "acquire"]["id"])
-                if published:
-                    break
+            cat = Store(root).catalog()
+            published = [i for i in cat["id"] if i not in kept]
+            if published:
+                break
             time.sleep(0.2)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    assert published, "the first experiment was never published"
+    assert published, "nothing was published before the kill"
     res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     cached = [r["id"] for r in out["results"] if r["cached"]]
     assert set(published) <= set(cached)
+    assert val_id in published   # the same content gets the same id
     assert Store(root).verify().ok
 
 
