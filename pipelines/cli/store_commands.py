@@ -130,23 +130,26 @@ def verify_command(
     ref: str = typer.Argument(None, metavar="[ID]", help="Only this version (default: the whole store)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
-    """Re-hash stored objects and check the catalog; exit code 1 if anything is wrong."""
+    """Re-hash stored objects and check the catalog; exit code 1 if anything is wrong.
+
+    Prints the problems found (if any) as a table, then one summary row."""
     report = state(ctx).store(create=False).verify(ref)
     if as_json:
         _echo_json(report.as_dict())
     else:
-        for p in report.problems:
-            where = f"{p['version']}/{p['artefact']}" if p["version"] else p["object"]
-            stdout.print(f"[red]problem[/] {escape(where)}: {escape(p['problem'])}", highlight=False)
-        for vid in report.lost_versions:
-            stdout.print(f"[yellow]not in the catalog[/] {escape(vid)}: its manifest is an unreferenced "
-                         "object (gc would remove it; `workbench rebuild --force` restores it)", highlight=False)
-        verdict = "ok" if report.ok else f"{len(report.problems)} problem(s)"
-        stdout.print(f"{verdict}: {report.n_versions} version(s), {report.n_artefacts} artefact(s), "
-                     f"{_size(report.n_bytes)} checked", highlight=False)
-        if ref is None:
-            stdout.print(f"{len(report.unreferenced)} object(s) no version references "
-                         "(`workbench gc --dry-run` lists what gc would remove)", highlight=False)
+        findings = [("problem", f"{p['version']}/{p['artefact']}" if p["version"] else p["object"], p["problem"])
+                    for p in report.problems]
+        findings += [("not in the catalog", vid, "its manifest is an unreferenced object (gc would remove it; "
+                      "`workbench rebuild --force` restores it)") for vid in report.lost_versions]
+        if findings:
+            emit_table(("finding", "where", "detail"), findings, title="verify: findings")
+            blank_line()
+        hint = "" if ref is not None else " (`workbench gc --dry-run` lists what gc would remove)"
+        emit_table(("result", "versions", "artefacts", "checked", "unreferenced objects"),
+                   [("ok" if report.ok else f"{len(report.problems)} problem(s)", report.n_versions,
+                     report.n_artefacts, _size(report.n_bytes), "-" if ref is not None else len(report.unreferenced))],
+                   title=f"verify {ref or 'the whole store'}{hint}",
+                   right=("versions", "artefacts", "checked", "unreferenced objects"))
     if not report.ok:
         raise typer.Exit(1)
 
@@ -157,26 +160,43 @@ def gc_command(
     dry_run: bool = typer.Option(False, "--dry-run", help="Only list what would be removed."),
     yes: bool = typer.Option(False, "--yes", help=f"Delete even more than {GC_CONFIRM_OBJECTS} objects or "
                              f"{GC_CONFIRM_FRACTION:.0%} of the store."),
+    all_chunks: bool = typer.Option(False, "--all-chunks", help="Empty the sweep chunk cache, the chunks of "
+                                    "published sweeps too (their versions keep every run; a later sweep over "
+                                    "the same samples then recomputes them)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
-    """Remove unreferenced objects and stale drafts left by crashed runs.
+    """Remove unreferenced objects, stale drafts left by crashed runs and unused sweep chunks.
 
     Refuses (deleting nothing) while the catalog is missing, empty or unreadable, and without
     ``--yes`` when it would delete more than 20 objects or more than 25 % of the store (not counting
-    the objects of versions removed with ``workbench rm``).
+    the objects of versions removed with ``workbench rm``). The sweep chunk cache
+    (``cache/sweep-chunks``) loses the chunks no sweep version in the catalog holds (those of
+    removed sweeps and of sweeps interrupted before they finished), or every chunk with
+    ``--all-chunks``; it is left alone while a sweep runs. Prints one row per entry removed (or,
+    with ``--dry-run``, to remove), then a summary row.
     """
+    from workbench.pipelines.stages.sweep import gc_chunks
+
     limits = {} if yes else {"max_objects": GC_CONFIRM_OBJECTS, "max_fraction": GC_CONFIRM_FRACTION}
-    report = state(ctx).store(create=False).gc(dry_run=dry_run, **limits)
+    store = state(ctx).store(create=False)
+    report = store.gc(dry_run=dry_run, **limits)
+    chunks = gc_chunks(store, all_chunks=all_chunks, dry_run=dry_run)
     if as_json:
-        _echo_json(report.as_dict())
+        _echo_json({**report.as_dict(), "sweep_chunks": chunks.as_dict()})
         return
     verb = "would remove" if dry_run else "removed"
-    for digest in report.objects:
-        stdout.print(f"{verb} object {digest}", highlight=False)
-    for path in report.temp:
-        stdout.print(f"{verb} temp {escape(path)}", highlight=False)
-    stdout.print(f"{verb} {len(report.objects)} of {report.n_objects_total} object(s) and "
-                 f"{len(report.temp)} temp entr(y/ies), {_size(report.n_bytes)}", highlight=False)
+    rows = [("object", digest) for digest in report.objects]
+    rows += [("temp", path) for path in report.temp]
+    rows += [("sweep chunk", name) for name in chunks.chunks]
+    if rows:
+        emit_table(("kind", "entry"), rows, title=f"gc: {verb}")
+        blank_line()
+    emit_table(("action", "objects", "of objects", "temp entries", "sweep chunks", "chunks kept", "size"),
+               [(verb, len(report.objects), report.n_objects_total, len(report.temp),
+                 "in use" if chunks.in_use else len(chunks.chunks), chunks.n_kept,
+                 _size(report.n_bytes + chunks.n_bytes))],
+               title="gc" + (" (dry run)" if dry_run else ""),
+               right=("objects", "of objects", "temp entries", "sweep chunks", "chunks kept", "size"))
 
 
 @app.command("rm")
@@ -190,18 +210,17 @@ def rm_command(
     """Remove a version from the catalog; its objects are then garbage for ``workbench gc``.
 
     Refused while other versions were made from it, unless ``--cascade`` (which lists them all).
+    Prints one row per version (dependents first) and tag removed.
     """
     report = state(ctx).store(create=False).remove(ref, cascade=cascade, dry_run=dry_run)
     if as_json:
         _echo_json(report.as_dict())
         return
     verb = "would remove" if dry_run else "removed"
-    for vid in report.versions:
-        stdout.print(f"{verb} {vid}", highlight=False)
-    for name in report.tags:
-        stdout.print(f"{verb} tag {escape(name)}", highlight=False)
-    if not dry_run:
-        stdout.print("their objects are now unreferenced: `workbench gc` removes them", highlight=False)
+    title = f"rm: {verb}" + ("" if dry_run else " (their objects are now unreferenced: `workbench gc` removes them)")
+    emit_table(("action", "kind", "entry"),
+               [(verb, "version", vid) for vid in report.versions] + [(verb, "tag", name) for name in report.tags],
+               title=title)
 
 
 @app.command("rebuild")
@@ -216,7 +235,7 @@ def rebuild_command(
     Every object is re-hashed; versions whose manifest, artefacts or inputs cannot be proven are
     listed, never invented. Tags come from the store's journal (stores older than the journal lose
     their tags). The old catalog file is moved aside, not deleted. Exit code 1 if anything could
-    not be recovered.
+    not be recovered. Prints the findings (if any) as a table, then one summary row.
     """
     from workbench.datasets import Store
     from workbench.pipelines.stages import STAGE_PREFIXES
@@ -225,21 +244,20 @@ def rebuild_command(
     if as_json:
         _echo_json(report.as_dict())
     else:
-        for path in report.moved_aside:
-            stdout.print(f"moved the old catalog aside: {escape(path)}", highlight=False)
-        for d in report.damaged:
-            stdout.print(f"[red]damaged object[/] {d['object']}: {escape(d['problem'])}", highlight=False)
-        for u in report.unproven:
-            stdout.print(f"[red]not recovered[/] {escape(u['id'])}: {escape(u['why'])}", highlight=False)
-        for name, vid in report.tags_lost.items():
-            stdout.print(f"[yellow]tag lost[/] {escape(name)} -> {escape(vid)} (version not recovered)",
-                         highlight=False)
-        for line in report.problems:
-            stdout.print(f"[yellow]journal[/] {escape(line)}", highlight=False)
-        stdout.print(f"rebuilt: {len(report.versions)} version(s) and {len(report.tags)} tag(s) from "
-                     f"{report.n_objects} object(s); {len(report.unproven)} manifest(s) not recovered, "
-                     f"{len(report.removed)} removed with rm; {report.n_unreferenced} object(s) are "
-                     "unreferenced (`workbench gc` would remove them)", highlight=False)
+        findings = [("moved aside", path, "the old catalog") for path in report.moved_aside]
+        findings += [("damaged object", d["object"], d["problem"]) for d in report.damaged]
+        findings += [("not recovered", u["id"], u["why"]) for u in report.unproven]
+        findings += [("tag lost", name, f"-> {vid} (version not recovered)") for name, vid in report.tags_lost.items()]
+        findings += [("journal", "-", line) for line in report.problems]
+        if findings:
+            emit_table(("finding", "entry", "detail"), findings, title="rebuild: findings")
+            blank_line()
+        emit_table(("result", "versions", "tags", "objects", "not recovered", "removed with rm",
+                    "unreferenced objects"),
+                   [("rebuilt" if report.ok else "rebuilt with problems", len(report.versions), len(report.tags),
+                     report.n_objects, len(report.unproven), len(report.removed), report.n_unreferenced)],
+                   title="rebuild (`workbench gc` removes the unreferenced objects)",
+                   right=("versions", "tags", "objects", "not recovered", "removed with rm", "unreferenced objects"))
     if not report.ok:
         raise typer.Exit(1)
 

@@ -23,7 +23,9 @@ Results depend on neither the number of workers nor the chunk size (seeds are pe
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import hashlib
 import json
 import logging
@@ -54,6 +56,9 @@ DEFAULT_CHUNK = 25
 #: Dask retries of a chunk whose task raised (a lost worker's tasks are recomputed by Dask anyway).
 CHUNK_RETRIES = 2
 CACHE_DIR = Path("cache") / "sweep-chunks"
+#: Held (shared) by every running sweep; ``workbench gc`` cleans the chunk cache only when it can
+#: take it exclusively (no sweep is writing chunks).
+CACHE_LOCK = ".in-use.lock"
 
 
 @dataclass(frozen=True)
@@ -388,6 +393,88 @@ def run_chunks(common: SweepCommon, samples: pd.DataFrame, *, cache_dir: Path, c
     return parts
 
 
+@contextlib.contextmanager
+def _cache_lock(cache_dir: Path, mode: int) -> Iterator[bool]:
+    """Yield whether the chunk cache's lock was taken in ``mode`` (``LOCK_SH`` waits, ``LOCK_EX`` does not)."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(cache_dir / CACHE_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, mode)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)  # releases the lock
+
+
+@contextlib.contextmanager
+def chunk_cache_in_use(cache_dir: Path) -> Iterator[None]:
+    """Held while a sweep computes chunks: ``gc`` leaves the chunk cache alone meanwhile."""
+    with _cache_lock(cache_dir, fcntl.LOCK_SH):
+        yield
+
+
+@dataclass
+class ChunkGcReport:
+    """What :func:`gc_chunks` removed (or would, ``dry_run``) from ``<store>/cache/sweep-chunks``."""
+
+    dry_run: bool
+    all_chunks: bool = False
+    chunks: list[str] = dataclasses.field(default_factory=list)  # file names, removed or to remove
+    n_bytes: int = 0
+    n_kept: int = 0  # chunks a live sweep version holds (kept unless all_chunks)
+    in_use: bool = False  # a sweep was running: nothing was touched
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"dry_run": self.dry_run, "all_chunks": self.all_chunks, "chunks": list(self.chunks),
+                "n_bytes": self.n_bytes, "n_kept": self.n_kept, "in_use": self.in_use}
+
+
+def _live_chunk_digests(store: Store) -> set[str]:
+    """sha256 of every runs part of a sweep version in the catalog (a chunk file is one of them byte for byte)."""
+    cat = store.catalog(stage=STAGE)
+    out: set[str] = set()
+    for vid in cat["id"]:
+        out.update(a["sha256"] for a in store.show(vid)["artefacts"] if a["name"].startswith("runs-"))
+    return out
+
+
+def gc_chunks(store: Store, *, all_chunks: bool = False, dry_run: bool = False) -> ChunkGcReport:
+    """Clean the sweep chunk cache: the chunks no sweep version in the catalog holds (those of
+    removed sweeps, and of sweeps interrupted before they published: a rerun recomputes them), or
+    every chunk with ``all_chunks`` (the published sweeps keep their runs; only reuse by a later
+    sweep over the same samples is lost). Leftover temporary files of a killed sweep go too.
+    Nothing is touched while a sweep is running (``in_use``)."""
+    report = ChunkGcReport(dry_run=dry_run, all_chunks=all_chunks)
+    cache_dir = Path(store.root) / CACHE_DIR
+    if not cache_dir.is_dir():
+        return report
+    live = set() if all_chunks else _live_chunk_digests(store)
+    with _cache_lock(cache_dir, fcntl.LOCK_EX | fcntl.LOCK_NB) as free:
+        if not free:
+            report.in_use = True
+            log.warning("a sweep is running on this store: the sweep chunk cache is left alone")
+            return report
+        for path in sorted(cache_dir.iterdir()):
+            if path.name == CACHE_LOCK or not path.is_file():
+                continue
+            temp = path.name.startswith(".") and path.name.endswith(".tmp")
+            if not temp and path.suffix != ".parquet":
+                continue  # not ours
+            if not temp and not all_chunks and hashlib.sha256(path.read_bytes()).hexdigest() in live:
+                report.n_kept += 1
+                continue
+            report.chunks.append(path.name)
+            report.n_bytes += path.stat().st_size
+            if not dry_run:
+                path.unlink(missing_ok=True)
+    log.info("gc%s: %d sweep chunk(s) (%d bytes), %d kept", " (dry run)" if dry_run else "", len(report.chunks),
+             report.n_bytes, report.n_kept)
+    return report
+
+
 def load_runs(version: Any) -> pd.DataFrame:
     """The runs table of a sweep version (its ``runs-*`` parts, concatenated in order)."""
     import pandas as pd
@@ -425,8 +512,8 @@ def sweep(store: Store, definition: SweepDef, options: ClusterOptions | None = N
                                progress=cb, stats=stats)
         return _artefacts(definition, common, parts)
 
-    result = execute(store, STAGE_DEF, params, inputs, compute, force=force, label=definition.name)
-    return result
+    with chunk_cache_in_use(cache_dir):  # until the parts are in the store: gc leaves the chunks alone
+        return execute(store, STAGE_DEF, params, inputs, compute, force=force, label=definition.name)
 
 
 def _artefacts(definition: SweepDef, common: SweepCommon, parts: Sequence[Path]) -> Artefacts:

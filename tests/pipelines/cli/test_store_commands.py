@@ -102,13 +102,20 @@ def test_tag_then_use_it(tmp_path, populate):
 def test_verify_ok_then_tampered(tmp_path, populate):
     ids, ident, _ = populate(tmp_path)
     ok = _invoke(tmp_path, "verify")
-    assert ok.exit_code == 0 and ok.stdout.startswith("ok")
+    assert ok.exit_code == 0
+    (summary,) = _blocks(ok.stdout)  # no findings: only the summary row
+    assert summary.loc[0, "result"] == "ok" and int(summary.loc[0, "versions"]) == 5
+    assert summary.loc[0, "unreferenced objects"] == "0"
     assert _invoke(tmp_path, "verify", ident).exit_code == 0
     path = Store(tmp_path).artefact_path(ident, "family.json")
     os.chmod(path, 0o644)
     path.write_bytes(path.read_bytes().replace(b"2", b"3"))
     bad = _invoke(tmp_path, "verify")
-    assert bad.exit_code == 1 and f"{ident}/family.json" in bad.stdout and "content changed" in bad.stdout
+    assert bad.exit_code == 1
+    findings, summary = _blocks(bad.stdout)
+    assert list(findings.columns) == ["finding", "where", "detail"]
+    assert findings.loc[0, "where"] == f"{ident}/family.json" and "content changed" in findings.loc[0, "detail"]
+    assert summary.loc[0, "result"] == "1 problem(s)"
     report = json.loads(_invoke(tmp_path, "verify", "--json").stdout)
     assert not report["ok"] and report["problems"][0]["artefact"] == "family.json"
     assert _invoke(tmp_path, "verify", ids[0]).exit_code == 0
@@ -120,10 +127,38 @@ def test_gc_dry_run_then_for_real(tmp_path, populate):
     orphan.parent.mkdir(exist_ok=True)
     orphan.write_bytes(b"orphan")
     dry = _invoke(tmp_path, "gc", "--dry-run")
-    assert dry.exit_code == 0 and "would remove object ff" in dry.stdout and orphan.exists()
+    assert dry.exit_code == 0 and orphan.exists()
+    entries, summary = _blocks(dry.stdout)
+    assert entries.values.tolist() == [["object", "ff" + "0" * 62]]
+    assert summary.loc[0, "action"] == "would remove" and summary.loc[0, "objects"] == "1"
+    assert summary.loc[0, "size"] == "6 B"
     real = json.loads(_invoke(tmp_path, "gc", "--json").stdout)
     assert real["objects"] == ["ff" + "0" * 62] and not orphan.exists()
+    assert real["sweep_chunks"]["chunks"] == []
+    (summary,) = _blocks(_invoke(tmp_path, "gc").stdout)  # nothing left: only the summary row
+    assert summary.loc[0, "action"] == "removed" and summary.loc[0, "objects"] == "0"
     assert _invoke(tmp_path, "verify").exit_code == 0
+
+
+def test_rm_and_rebuild_print_tables(tmp_path, populate):
+    ids, ident, design = populate(tmp_path)
+    _invoke(tmp_path, "tag", design, "candidate")
+    dry = _invoke(tmp_path, "rm", ident, "--cascade", "--dry-run")
+    (table,) = _blocks(dry.stdout)
+    assert table.values.tolist() == [["would remove", "version", design], ["would remove", "version", ident],
+                                     ["would remove", "tag", "candidate"]]
+    done = _invoke(tmp_path, "rm", design)
+    assert _blocks(done.stdout)[0].values.tolist() == [["removed", "version", design], ["removed", "tag", "candidate"]]
+    assert "workbench gc" in done.stderr  # the hint is context (the title), not data
+    for suffix in ("", "-wal", "-shm"):
+        (tmp_path / f"catalog.sqlite{suffix}").unlink(missing_ok=True)
+    rebuilt = _invoke(tmp_path, "rebuild")
+    assert rebuilt.exit_code == 0, rebuilt.output
+    (summary,) = _blocks(rebuilt.stdout)
+    assert summary.loc[0, "result"] == "rebuilt" and summary.loc[0, "versions"] == "4"
+    assert summary.loc[0, "removed with rm"] == "1"
+    on_tty = _invoke_on_a_terminal(tmp_path, "verify")
+    assert "\t" not in on_tty.stdout and any(ch in on_tty.stdout for ch in "┃│━─")
 
 
 def test_newer_schema_is_refused_by_the_cli(tmp_path, populate):
@@ -148,6 +183,11 @@ def _tsv(text):
     import pandas as pd
 
     return pd.read_csv(io.StringIO(text), sep="\t", dtype=str, keep_default_na=False)
+
+
+def _blocks(text):
+    """The tab-separated tables of a piped command's stdout (blank lines between them)."""
+    return [_tsv(block + "\n") for block in text.strip("\n").split("\n\n")]
 
 
 def test_piped_store_tables_are_tab_separated(tmp_path, populate):
@@ -177,3 +217,41 @@ def test_store_tables_on_a_terminal_are_rich_tables(tmp_path, populate):
     text = _invoke_on_a_terminal(tmp_path, "ls").stdout
     assert "\t" not in text and all(vid in text for vid in ids)
     assert any(ch in text for ch in "┃│━─")
+
+
+def test_gc_cleans_the_sweep_chunk_cache(tmp_path, populate):
+    """Chunks no sweep version holds go (dry run lists them first); a published sweep's chunks stay
+    unless --all-chunks; nothing is touched while a sweep holds the cache."""
+    import pandas as pd
+
+    from workbench.pipelines.stages import STAGE_PREFIXES
+    from workbench.pipelines.stages.sweep import CACHE_DIR, chunk_cache_in_use
+
+    populate(tmp_path)
+    cache = tmp_path / CACHE_DIR
+    cache.mkdir(parents=True)
+    for i in range(3):
+        pd.DataFrame({"sample": [i], "passed": [True]}).to_parquet(cache / f"{i:064x}.parquet", index=False)
+    (cache / f".{0:064x}.parquet.123.tmp").write_bytes(b"half")  # a killed sweep's partial write
+    live = cache / f"{0:064x}.parquet"
+    store = Store(tmp_path, stage_prefixes=STAGE_PREFIXES)
+    with store.draft("sweep", {"n": 1}, [], "0.1") as d:
+        d.add_file("runs-00000.parquet", live)
+    store.close()
+    orphans = sorted([f"{1:064x}.parquet", f"{2:064x}.parquet", f".{0:064x}.parquet.123.tmp"])
+
+    dry = _invoke(tmp_path, "gc", "--dry-run")
+    entries, summary = _blocks(dry.stdout)
+    assert sorted(entries[entries["kind"] == "sweep chunk"]["entry"]) == orphans
+    assert summary.loc[0, "sweep chunks"] == "3" and summary.loc[0, "chunks kept"] == "1"
+    assert len(list(cache.iterdir())) == 5  # (with the lock file) nothing removed
+    with chunk_cache_in_use(cache):  # a sweep is running
+        busy = json.loads(_invoke(tmp_path, "gc", "--json").stdout)["sweep_chunks"]
+    assert busy["in_use"] and busy["chunks"] == [] and len(list(cache.glob("*.parquet"))) == 3
+    done = json.loads(_invoke(tmp_path, "gc", "--json").stdout)["sweep_chunks"]
+    assert sorted(done["chunks"]) == orphans and done["n_kept"] == 1
+    assert [p.name for p in cache.glob("*.parquet")] == [live.name]
+    assert _invoke(tmp_path, "verify").exit_code == 0
+    everything = json.loads(_invoke(tmp_path, "gc", "--all-chunks", "--json").stdout)["sweep_chunks"]
+    assert everything["chunks"] == [live.name] and not list(cache.glob("*.parquet"))
+    assert _invoke(tmp_path, "verify").exit_code == 0  # the sweep version keeps its runs

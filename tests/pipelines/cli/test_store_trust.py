@@ -29,6 +29,21 @@ def _one_line_error(result):
     return lines[0]
 
 
+def _blocks(text):
+    """The tab-separated tables of a piped command's stdout (blank lines between them)."""
+    import io
+
+    import pandas as pd
+
+    return [pd.read_csv(io.StringIO(b + "\n"), sep="\t", dtype=str, keep_default_na=False)
+            for b in text.strip("\n").split("\n\n")]
+
+
+def _summary(text):
+    """The last table (the summary row) of a piped command, as a dict."""
+    return _blocks(text)[-1].iloc[0].to_dict()
+
+
 def _objects(root):
     return sorted(p for p in (root / "objects").rglob("*") if p.is_file())
 
@@ -68,7 +83,8 @@ def test_delete_the_catalog_rebuild_and_everything_is_back(tmp_path, populate):
     assert gc.exit_code == 1 and len(_objects(tmp_path)) == 10
     rebuilt = _invoke(tmp_path, "rebuild")
     assert rebuilt.exit_code == 0, rebuilt.output
-    assert "rebuilt: 5 version(s) and 1 tag(s)" in rebuilt.stdout
+    assert {k: _summary(rebuilt.stdout)[k] for k in ("result", "versions", "tags")} == \
+        {"result": "rebuilt", "versions": "5", "tags": "1"}
     assert _invoke(tmp_path, "verify").exit_code == 0
     again = json.loads(_invoke(tmp_path, "ls", "--json").stdout)
     assert [r["id"] for r in again] == [r["id"] for r in listed]
@@ -86,9 +102,9 @@ def test_rebuild_lists_versions_it_cannot_prove_and_exits_1(tmp_path, populate):
     (tmp_path / "catalog.sqlite").unlink()
     result = _invoke(tmp_path, "rebuild")
     assert result.exit_code == 1
-    for vid in (ids[0], ident, design):
-        assert f"not recovered {vid}" in result.stdout
-    assert "rebuilt: 2 version(s)" in result.stdout
+    findings = _blocks(result.stdout)[0]
+    assert set(findings[findings["finding"] == "not recovered"]["entry"]) == {ids[0], ident, design}
+    assert _summary(result.stdout)["versions"] == "2" and _summary(result.stdout)["not recovered"] == "3"
     assert {r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)} == {ids[1], ids[2]}
 
 
@@ -98,7 +114,7 @@ def test_verify_reports_unreferenced_objects(tmp_path, populate):
     orphan.parent.mkdir(exist_ok=True)
     orphan.write_bytes(b"orphan")
     result = _invoke(tmp_path, "verify")
-    assert result.exit_code == 0 and "1 object(s) no version references" in result.stdout
+    assert result.exit_code == 0 and _summary(result.stdout)["unreferenced objects"] == "1"
     assert json.loads(_invoke(tmp_path, "verify", "--json").stdout)["unreferenced"] == ["ff" + "0" * 62]
 
 
@@ -114,10 +130,14 @@ def test_gc_asks_for_yes_before_deleting_more_than_a_healthy_store_leaves(tmp_pa
     assert f"would delete {n_orphans} of the {len(before)} object(s)" in line and "--yes" in line
     assert _objects(tmp_path) == before
     dry = _invoke(tmp_path, "gc", "--dry-run")
-    assert dry.exit_code == 0 and dry.stdout.count("would remove object ff") == n_orphans
+    entries = _blocks(dry.stdout)[0]
+    assert dry.exit_code == 0 and (entries["kind"] == "object").sum() == n_orphans
+    assert entries["entry"].str.startswith("ff").all()
     assert _objects(tmp_path) == before
     done = _invoke(tmp_path, "gc", "--yes")
-    assert done.exit_code == 0 and f"removed {n_orphans} of {len(before)} object(s)" in done.stdout
+    summary = _summary(done.stdout)
+    assert done.exit_code == 0 and summary["action"] == "removed"
+    assert (summary["objects"], summary["of objects"]) == (str(n_orphans), str(len(before)))
     assert len(_objects(tmp_path)) == len(before) - n_orphans and _invoke(tmp_path, "verify").exit_code == 0
 
 
@@ -135,7 +155,7 @@ def test_gc_refuses_a_share_of_the_store_above_the_fraction(tmp_path, populate):
     line = _one_line_error(_invoke(tmp_path, "gc"))
     assert f"would delete {n} of the {n}" in line and "25%" in line
     assert len(_objects(tmp_path)) == n
-    assert "not in the catalog" in _invoke(tmp_path, "verify").stdout
+    assert "not in the catalog" in set(_blocks(_invoke(tmp_path, "verify").stdout)[0]["finding"])
     assert _invoke(tmp_path, "rebuild").exit_code == 0  # an empty catalog: no --force needed
     assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == [*ids, ident, design]
 
@@ -148,12 +168,13 @@ def test_rebuild_force_restores_versions_lost_from_a_readable_catalog(tmp_path, 
         db.execute(f"DELETE FROM {table} WHERE {'id' if table == 'versions' else 'version_id'} = ?", (design,))
     db.commit()
     db.close()
-    assert f"not in the catalog {design}" in _invoke(tmp_path, "verify").stdout
+    findings = _blocks(_invoke(tmp_path, "verify").stdout)[0]
+    assert findings.values.tolist()[0][:2] == ["not in the catalog", design]
     assert "--force" in _one_line_error(_invoke(tmp_path, "rebuild"))
     result = _invoke(tmp_path, "rebuild", "--force")
-    assert result.exit_code == 0 and "moved the old catalog aside" in result.stdout
+    assert result.exit_code == 0 and _blocks(result.stdout)[0].loc[0, "finding"] == "moved aside"
     assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == [*ids, ident, design]
-    assert "0 object(s) no version references" in _invoke(tmp_path, "verify").stdout
+    assert _summary(_invoke(tmp_path, "verify").stdout)["unreferenced objects"] == "0"
 
 
 def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path, populate):
@@ -162,10 +183,11 @@ def test_rm_refuses_while_used_then_cascades_listing_what_goes(tmp_path, populat
     line = _one_line_error(_invoke(tmp_path, "rm", ids[0]))
     assert ident in line and "--cascade" in line
     dry = _invoke(tmp_path, "rm", ids[0], "--cascade", "--dry-run")
-    assert dry.stdout.splitlines() == [f"would remove {design}", f"would remove {ident}",
-                                       f"would remove {ids[0]}", "would remove tag candidate"]
+    assert _blocks(dry.stdout)[0].values.tolist() == [
+        ["would remove", "version", design], ["would remove", "version", ident],
+        ["would remove", "version", ids[0]], ["would remove", "tag", "candidate"]]
     done = _invoke(tmp_path, "rm", ids[0], "--cascade")
-    assert done.exit_code == 0 and "workbench gc" in done.stdout
+    assert done.exit_code == 0 and "workbench gc" in done.stderr
     assert [r["id"] for r in json.loads(_invoke(tmp_path, "ls", "--json").stdout)] == ids[1:]
     assert _invoke(tmp_path, "gc").exit_code == 0 and _invoke(tmp_path, "verify").exit_code == 0
     assert "no version matches" in _one_line_error(_invoke(tmp_path, "rm", ids[0]))
