@@ -67,6 +67,25 @@ class EnergyTestError(ValueError):
 
 # --- test references ----------------------------------------------------------------------------
 
+def describe_test(test: str) -> str:
+    """``test``'s reference in words, in N (e.g. ``step 500 → 1500 N at t = 1 s``)."""
+    from workbench.design.paper import force_paper_to_n
+
+    def n(x: float) -> str:
+        return f"{float(force_paper_to_n(x)):g}"
+
+    if test == "step":
+        lo, hi, t_step = _STEP_PAPER
+        return f"step {n(lo)} → {n(hi)} N at t = {t_step:g} s"
+    if test == "sine":
+        mean, amp, f_hz = _SINE_PAPER
+        return f"sine {n(mean)} + {n(amp)} sin(2π·{f_hz:g} t) N"
+    if test == "saw":
+        lo, hi, period = _SAW_PAPER
+        return f"saw {n(lo)} → {n(hi)} N, {period:g} s period"
+    return test
+
+
 def energy_setpoint_n(test: str, t_s: np.ndarray) -> np.ndarray:
     """The force reference of ``test`` at the times ``t_s`` (s), in N.
 
@@ -251,6 +270,7 @@ def compare_energy(
     anti_windup: str | None = "clamp",
     derivative_on: str = "error",
     controller_factory: Callable[[str, float, float | None], Controller] | None = None,
+    progress: Callable[[str, float], None] | None = None,
 ) -> EnergyComparison:
     """Run both systems on each test and account their energy (pure: no I/O, seeded).
 
@@ -261,6 +281,8 @@ def compare_energy(
     ``derivative_filter_s`` (None = the paper's unfiltered D-term), ``anti_windup`` and
     ``derivative_on`` go to both PIDs (:func:`paper_pid`).
     ``controller_factory(system, ts_s, derivative_filter_s)`` replaces the paper's PIDs.
+    ``progress(run, fraction)``, when given, is called through each run (``run`` is
+    ``"<test> <system>"``, ``fraction`` from 0 to 1).
 
     Raises :class:`EnergyTestError` for an unknown test or a reference the stroke cannot reach,
     :class:`~workbench.rig.RigParamError` for bad parameters, :class:`~workbench.rig.RigError`
@@ -312,8 +334,15 @@ def compare_energy(
             else:
                 rig = ValveRig(rig_params, valve_params, seed=seed + i, noise=noise)
             controller = make_controller(system, ts, derivative_filter_s)
+            cb = None
+            if progress is not None:
+                label = f"{name} {system}"
+                progress(label, 0.0)
+
+                def cb(done: int, total: int, label: str = label) -> None:
+                    progress(label, done / total if total else 1.0)
             try:
-                rec = run_closed_loop(rig, controller, r[:-1], preload_n=preload)
+                rec = run_closed_loop(rig, controller, r[:-1], preload_n=preload, progress=cb)
                 extra = rig.extra_channels() if isinstance(rig, ValveRig) else {}
             finally:
                 rig.close()

@@ -436,9 +436,10 @@ def energy(
     from workbench.pipelines.stages.energy import energy as run_energy
 
     names = tuple(t.strip() for t in tests.split(",") if t.strip())
-    store = state(ctx).store()
+    st = state(ctx)
+    store = st.store()
     result = run_energy(store, tests=names, noise=noise, derivative_filter_s=derivative_filter_s, seed=seed,
-                        force=force)
+                        force=force, progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     df = store.load(result.id).tables["energy"]
     if as_json:
         emit_json(df.to_dict(orient="records"))

@@ -9,7 +9,7 @@ sampler and the spec each run is judged against::
     sampler = "sobol"              # sobol | lhs | random (scipy.stats.qmc), seeded by `seed`
     seed = 0
     controllers = ["paper", "pid75", "latest:design"]   # paper, pid75, pid30 or a design version ref
-    scenarios = ["ladder_50kN"]    # built-in validation scenario names ...
+    scenarios = ["ladder_50kN", "rig-b.toml"]  # built-in validation scenario names, scenario files ...
     # [[scenario]]                 # ... and/or inline scenario tables (the fields of Scenario)
 
     [spec]                         # optional
@@ -36,6 +36,12 @@ sampler and the spec each run is judged against::
     [params.load_cell_noise_n]
     value = 3.0                    # fixed
 
+A scenario file is a scenarios TOML as ``workbench validate --scenarios`` takes (``[[scenario]]``
+tables); every scenario in it joins the sweep. A relative path is relative to the folder of the
+sweep TOML. The file is read and checked with the definition (a missing file, a bad field or a
+repeated scenario name is an error naming it); its scenarios, not its path, are part of the
+sweep's parameters, so editing the file makes a new sweep.
+
 Every sampled quantity takes one dimension of the sampler's unit cube; a value u in [0, 1) becomes
 a parameter through the inverse CDF of its (truncated) distribution, so Sobol and LHS keep their
 space-filling properties. Sample ``i`` also gets its own noise seed (from ``seed`` and ``i``), so
@@ -59,7 +65,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from workbench.pipelines.config.fields import from_mapping, load_toml
-from workbench.pipelines.config.scenarios import Scenario, paper_scenarios, short_scenarios
+from workbench.pipelines.config.scenarios import Scenario, load_scenarios, paper_scenarios, short_scenarios
 from workbench.pipelines.errors import CampaignError
 
 if TYPE_CHECKING:
@@ -353,8 +359,13 @@ def builtin_scenarios() -> dict[str, Scenario]:
 _TOP_KEYS = ("name", "controllers", "scenarios", "scenario", "params", "samples", "sampler", "seed", "spec")
 
 
-def sweep_from_mapping(data: dict[str, Any], where: str = "sweep") -> SweepDef:
-    """Validate a parsed sweep TOML (see the module doc)."""
+def _is_scenario_file(entry: str) -> bool:
+    return entry.endswith(".toml") or "/" in entry or "\\" in entry
+
+
+def sweep_from_mapping(data: dict[str, Any], where: str = "sweep", base_dir: str | Path | None = None) -> SweepDef:
+    """Validate a parsed sweep TOML (see the module doc); relative scenario files are looked up
+    in ``base_dir`` (the sweep file's folder; default the working directory)."""
     for key in data:
         if key not in _TOP_KEYS:
             close = difflib.get_close_matches(key, _TOP_KEYS, n=1)
@@ -369,12 +380,24 @@ def sweep_from_mapping(data: dict[str, Any], where: str = "sweep") -> SweepDef:
     if not isinstance(names, list):
         raise CampaignError(f"{where}: scenarios must be a list of scenario names, got {names!r}")
     for i, n in enumerate(names):
-        if n not in known:
-            close = difflib.get_close_matches(str(n), list(known), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise CampaignError(f"{where}: scenarios[{i}] = {n!r} is not a built-in scenario{hint}; "
-                                f"built in: {', '.join(known)}")
-        scenarios.append(known[n])
+        if not isinstance(n, str) or not n:
+            raise CampaignError(f"{where}: scenarios[{i}] = {n!r} must be a scenario name or a scenarios TOML file")
+        if n in known:
+            scenarios.append(known[n])
+            continue
+        if _is_scenario_file(n):
+            path = Path(n) if Path(n).is_absolute() or base_dir is None else Path(base_dir) / n
+            if not path.is_file():
+                raise CampaignError(f"{where}: scenarios[{i}] = {n!r}: no such scenario file ({path})")
+            try:
+                scenarios.extend(load_scenarios(str(path)))
+            except CampaignError as exc:
+                raise CampaignError(f"{where}: scenarios[{i}]: {exc}") from None
+            continue
+        close = difflib.get_close_matches(n, list(known), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise CampaignError(f"{where}: scenarios[{i}] = {n!r} is not a built-in scenario{hint} nor a scenarios "
+                            f"TOML file (*.toml); built in: {', '.join(known)}")
     inline = data.get("scenario", [])
     if not isinstance(inline, list):
         raise CampaignError(f"{where}: [[scenario]] must be an array of tables")
@@ -432,4 +455,4 @@ def load_sweep(ref: str | Path) -> SweepDef:
     """A built-in sweep by name (``paper``) or a sweep TOML file, validated before anything runs."""
     if str(ref) in BUILTIN_SWEEPS:
         return BUILTIN_SWEEPS[str(ref)]()
-    return sweep_from_mapping(load_toml(ref), where=str(ref))
+    return sweep_from_mapping(load_toml(ref), where=str(ref), base_dir=Path(ref).parent)

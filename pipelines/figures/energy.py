@@ -2,8 +2,9 @@
 
 Each function takes the result of :func:`workbench.pipelines.analysis.energy.compare_energy` and returns a
 :class:`matplotlib.figure.Figure` (Agg canvas, nothing shown, nothing written); the caller saves
-it. Forces are drawn in the paper's unit (daN, converted via :mod:`workbench.design.paper`),
-pressures in MPa, flows in L/min.
+it. Forces are in N (SI, as everywhere outside the report's comparison with the paper), pressures
+in MPa, flows in L/min. The time series of a test are drawn decimated
+(:func:`workbench.pipelines.figures.png.decimate`), for the stage to store them as zoomable SVG.
 
 Example::
 
@@ -18,18 +19,18 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT, force_n_to_paper
+from workbench.design.paper import PAPER_ENERGY_SAVINGS_PERCENT
 from workbench.pipelines.analysis.energy import (
     HYBRID_ACCOUNTINGS,
     VALVE_ACCOUNTINGS,
     CaseComparison,
     EnergyComparison,
+    describe_test,
 )
+from workbench.pipelines.figures.png import decimate
 
 _PA_PER_MPA = 1e6
 _M3_S_PER_L_MIN = 1e-3 / 60.0
-_TITLES = {"step": "step 50 → 150 daN", "sine": "sine 100 + 50 sin(2π·0.05 t) daN",
-           "saw": "saw 50 → 150 daN, 10 s period"}
 _HYBRID_STYLE = {"color": "tab:blue"}
 _VALVE_STYLE = {"color": "tab:red"}
 
@@ -43,7 +44,7 @@ def _figure(width_in: float, height_in: float) -> Figure:
 def plot_energy_test(case: CaseComparison) -> Figure:
     """Force, pressure and flow of both systems on one test (three stacked panels).
 
-    Force: set-point and both load-cell forces (daN). Pressure: p_A and p_B of both (MPa).
+    Force: set-point and both load-cell forces (N). Pressure: p_A and p_B of both (MPa).
     Flow: the hybrid pump's displacement flow D_p·ω and the valve system's supply flow and relief
     flow (L/min). The legend of the first panel states both energies (no-regeneration hybrid,
     fixed-pump valve) and the saving.
@@ -52,28 +53,30 @@ def plot_energy_test(case: CaseComparison) -> Figure:
     fig = _figure(8.0, 8.0)
     ax_f, ax_p, ax_q = fig.subplots(3, 1, sharex=True)
     t = h["t_s"]
-    ax_f.plot(t, force_n_to_paper(h["setpoint_n"]), "k--", lw=1.0, label="set-point")
-    ax_f.plot(t, force_n_to_paper(h["force_n"]), lw=1.0, label="hybrid actuator", **_HYBRID_STYLE)
-    ax_f.plot(v["t_s"], force_n_to_paper(v["force_n"]), lw=1.0, label="valve-controlled", **_VALVE_STYLE)
-    ax_f.set_ylabel("force [daN]")
+    ax_f.plot(*decimate(t, h["setpoint_n"]), "k--", lw=1.0, label="set-point")
+    ax_f.plot(*decimate(t, h["force_n"]), lw=1.0, label="hybrid actuator", **_HYBRID_STYLE)
+    ax_f.plot(*decimate(v["t_s"], v["force_n"]), lw=1.0, label="valve-controlled", **_VALVE_STYLE)
+    ax_f.set_ylabel("force [N]")
     saving = case.saving("hybrid_no_regen", "valve_fixed_pump")
-    ax_f.set_title(f"{_TITLES.get(case.test, case.test)} — hybrid {case.hybrid.energy_j['hybrid_no_regen']:.0f} J,"
+    ax_f.set_title(f"{describe_test(case.test)} — hybrid {case.hybrid.energy_j['hybrid_no_regen']:.0f} J,"
                    f" valve {case.valve.energy_j['valve_fixed_pump']:.0f} J (fixed pump): saving {saving:.1f} %",
                    fontsize=9)
     ax_f.legend(loc="best", fontsize=8)
 
-    ax_p.plot(t, h["pressure_a_pa"] / _PA_PER_MPA, lw=1.0, label="hybrid p_A", **_HYBRID_STYLE)
-    ax_p.plot(t, h["pressure_b_pa"] / _PA_PER_MPA, lw=1.0, ls=":", label="hybrid p_B", **_HYBRID_STYLE)
-    ax_p.plot(v["t_s"], v["pressure_a_pa"] / _PA_PER_MPA, lw=1.0, label="valve p_A", **_VALVE_STYLE)
-    ax_p.plot(v["t_s"], v["pressure_b_pa"] / _PA_PER_MPA, lw=1.0, ls=":", label="valve p_B", **_VALVE_STYLE)
+    ax_p.plot(*decimate(t, h["pressure_a_pa"] / _PA_PER_MPA), lw=1.0, label="hybrid p_A", **_HYBRID_STYLE)
+    ax_p.plot(*decimate(t, h["pressure_b_pa"] / _PA_PER_MPA), lw=1.0, ls=":", label="hybrid p_B", **_HYBRID_STYLE)
+    ax_p.plot(*decimate(v["t_s"], v["pressure_a_pa"] / _PA_PER_MPA), lw=1.0, label="valve p_A", **_VALVE_STYLE)
+    ax_p.plot(*decimate(v["t_s"], v["pressure_b_pa"] / _PA_PER_MPA), lw=1.0, ls=":", label="valve p_B",
+              **_VALVE_STYLE)
     ax_p.set_ylabel("pressure [MPa]")
     ax_p.legend(loc="best", fontsize=8, ncols=2)
 
-    ax_q.plot(t, h["flow_m3_s"] / _M3_S_PER_L_MIN, lw=1.0, label="hybrid pump D_p ω", **_HYBRID_STYLE)
-    ax_q.plot(v["t_s"], v["flow_m3_s"] / _M3_S_PER_L_MIN, lw=1.0, label="valve supply flow", **_VALVE_STYLE)
+    ax_q.plot(*decimate(t, h["flow_m3_s"] / _M3_S_PER_L_MIN), lw=1.0, label="hybrid pump D_p ω", **_HYBRID_STYLE)
+    ax_q.plot(*decimate(v["t_s"], v["flow_m3_s"] / _M3_S_PER_L_MIN), lw=1.0, label="valve supply flow",
+              **_VALVE_STYLE)
     if "relief_flow_m3_s" in v:
-        ax_q.plot(v["t_s"], v["relief_flow_m3_s"] / _M3_S_PER_L_MIN, lw=1.0, ls="--", color="tab:orange",
-                  label="valve relief flow")
+        ax_q.plot(*decimate(v["t_s"], v["relief_flow_m3_s"] / _M3_S_PER_L_MIN), lw=1.0, ls="--",
+                  color="tab:orange", label="valve relief flow")
     ax_q.set_ylabel("flow [L/min]")
     ax_q.set_xlabel("time [s]")
     ax_q.legend(loc="best", fontsize=8)

@@ -1,8 +1,42 @@
-"""Figures as PNG bytes, for the store and the report."""
+"""Figures as PNG bytes or inline SVG, for the store and the report, and the decimation of the
+long traces drawn in the SVG ones (the report zooms and pans them)."""
 
 from __future__ import annotations
 
 import io
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+#: Points kept per trace of a zoomable (SVG) figure: a 20 s ladder at 1 kHz keeps its every peak
+#: (min and max of each bin) in about a tenth of its samples.
+TRACE_POINTS = 2400
+
+
+def decimate(t: np.ndarray, y: np.ndarray, max_points: int = TRACE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` thinned to at most about ``max_points`` points for drawing: the samples are cut
+    into ``max_points / 2`` equal bins and each keeps its minimum and its maximum (in time order),
+    so overshoots, spikes and saturation edges survive; the first and last samples are kept.
+    Shorter traces come back unchanged."""
+    import numpy as np
+
+    t = np.asarray(t)
+    y = np.asarray(y)
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    bins = max(1, max_points // 2)
+    width = -(-n // bins)  # ceil
+    pad = bins * width - n
+    yy = np.concatenate([y, np.full(pad, y[-1])]) if pad else y
+    blocks = yy.reshape(bins, width)
+    base = np.arange(bins) * width
+    nan = np.isnan(blocks)  # a NaN (a gap in the trace) is never a bin's extreme unless all of it is
+    lo = base + np.argmin(np.where(nan, np.inf, blocks), axis=1)
+    hi = base + np.argmax(np.where(nan, -np.inf, blocks), axis=1)
+    idx = np.unique(np.concatenate([[0, n - 1], np.minimum(lo, n - 1), np.minimum(hi, n - 1)]))
+    return t[idx], y[idx]
 
 
 def figure_png(fig, dpi: int = 110, *, tight: bool = True) -> bytes:

@@ -1,7 +1,10 @@
 """Figures of the validation stage, in the style of the seed paper's Figs. 16-23.
 
 Each function takes recordings (``workbench.rig.base.Recording``) and returns a matplotlib
-``Figure``; nothing is written here.
+``Figure``; nothing is written here. The long traces (ladders, envelopes) are drawn decimated
+(:func:`workbench.pipelines.figures.png.decimate`: every bin's minimum and maximum) for the
+stage to store them as zoomable SVG. Forces are in N; the paper's unit only on request
+(``paper_units``, for a comparison with the paper).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from workbench.design.paper import force_n_to_paper  # noqa: E402
+from workbench.pipelines.figures.png import decimate  # noqa: E402
 
 COLOURS = {"qft": "#1f77b4", "paper": "#2ca02c", "pid75": "#d62728", "pid30": "#ff7f0e"}
 
@@ -27,11 +31,11 @@ def ladder_figure(title: str, runs: dict, *, paper_units: bool = False):
     for name, rec in sorted(runs.items(), key=lambda kv: kv[0] == "qft"):
         t = np.asarray(rec["t_s"])
         if first and "setpoint_n" in rec.columns:
-            ax.plot(t, conv(np.asarray(rec["setpoint_n"])), "k--", lw=1.2, label="set-point")
+            ax.plot(*decimate(t, conv(np.asarray(rec["setpoint_n"]))), "k--", lw=1.2, label="set-point")
             first = False
         lw = 1.8 if name == "qft" else 1.1
-        ax.plot(t, conv(np.asarray(rec["force_n"])), lw=lw, color=COLOURS.get(name), label=name)
-        axu.plot(t, np.asarray(rec["duty"]), lw=0.8, color=COLOURS.get(name), label=name,
+        ax.plot(*decimate(t, conv(np.asarray(rec["force_n"]))), lw=lw, color=COLOURS.get(name), label=name)
+        axu.plot(*decimate(t, np.asarray(rec["duty"])), lw=0.8, color=COLOURS.get(name), label=name,
                  alpha=1.0 if name == "qft" else 0.6)
     ax.set_ylabel(f"force [{unit}]")
     ax.set_title(title)
@@ -51,17 +55,21 @@ def envelope_figure(title: str, rec, steps, ts_s: float, tl, tu):
     fig, ax = plt.subplots(figsize=(9, 4))
     t = np.asarray(rec["t_s"])
     y = np.asarray(rec["force_n"])
-    ax.plot(t, y, lw=1.0, color=COLOURS["qft"], label="force")
+    ax.plot(*decimate(t, y), lw=1.0, color=COLOURS["qft"], label="force")
     if "setpoint_n" in rec.columns:
-        ax.plot(t, np.asarray(rec["setpoint_n"]), "k--", lw=1.0, label="set-point")
+        ax.plot(*decimate(t, np.asarray(rec["setpoint_n"])), "k--", lw=1.0, label="set-point")
     n = len(t)
+    # the envelope bands are smooth step responses: every k-th sample draws them (a few hundred per step)
+    stride = max(1, n // (2 * max(len(steps), 1) * 200))
     for i, (start, r0, r1) in enumerate(steps):
         stop = min(steps[i + 1][0] if i + 1 < len(steps) else n, n)
         if start + 2 >= stop:
             continue
         tt = np.arange(stop - start) * ts_s
         yl, yu = envelope_responses(tl, tu, tt)
-        ax.fill_between(t[start:stop], r0 + (r1 - r0) * yl, r0 + (r1 - r0) * yu, color="0.75", alpha=0.6,
+        keep = np.unique(np.r_[np.arange(0, stop - start, stride), stop - start - 1])
+        ax.fill_between(t[start:stop][keep], (r0 + (r1 - r0) * yl)[keep], (r0 + (r1 - r0) * yu)[keep],
+                        color="0.75", alpha=0.6,
                         label="Tl/Tu envelope" if i == 0 else None)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")

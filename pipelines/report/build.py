@@ -9,8 +9,10 @@ The figures of the identify and design stages are drawn here from the stored art
 acquisitions' samples, ``family.json``, ``bounds.parquet``, ``templates.parquet``,
 ``analysis.parquet``, ``controller.json``, ``spec.json``) with the design library's cheap
 functions (frequency responses, one dense :func:`workbench.design.check` for the step band: never a
-loop-shaping search); the figures of the other stages are the PNGs each stored (listed with
-their captions in its manifest under ``figures``). Everything is embedded: no network, no CDN.
+loop-shaping search); the figures of the other stages are those each stored (listed with their
+captions in its manifest under ``figures``): PNG images, and SVG documents for the long traces
+(ladders, envelopes, energy tests), embedded inline and zoomable. Everything is embedded: no
+network, no CDN.
 """
 
 from __future__ import annotations
@@ -63,7 +65,11 @@ def _good(df: pd.DataFrame) -> dict[str, bool]:
 def _stored_figures(section: Section, version, skip: tuple[str, ...] = ()) -> None:
     for name, caption in (version.manifest.get("figures") or {}).items():
         path = version.files.get(name)
-        if path is not None and name not in skip:
+        if path is None or name in skip:
+            continue
+        if name.endswith(".svg"):  # a long trace: inline, zoomable
+            section.svg_figure(Path(path).read_text(), caption, fig_id=f"stored-{Path(name).stem}")
+        else:
             section.figure(Path(path).read_bytes(), caption, fig_id=f"stored-{Path(name).stem}")
 
 

@@ -145,9 +145,11 @@ class Artefacts:
         """A pandas DataFrame stored as ``name.parquet`` with units in its schema metadata."""
         self.tables[name] = (df, dict(units or {}))
 
-    def figure(self, name: str, png: bytes, caption: str) -> None:
-        """A PNG figure with the caption the report shows under it."""
-        self.files[name] = png
+    def figure(self, name: str, data: bytes, caption: str) -> None:
+        """A figure with the caption the report shows under it: ``name.png`` (PNG bytes) or
+        ``name.svg`` (an SVG document, :func:`workbench.pipelines.figures.png.figure_svg`: the
+        report embeds it inline, zoomable; for long traces)."""
+        self.files[name] = data
         self.manifest.setdefault("figures", {})[name] = caption
 
 

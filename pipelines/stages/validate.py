@@ -20,9 +20,17 @@ from typing import TYPE_CHECKING
 from workbench.pipelines.config.campaign import ValidateOptions
 from workbench.pipelines.config.scenarios import Scenario, load_scenarios
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.figures.png import figure_png
+from workbench.pipelines.figures.png import figure_png, figure_svg
 from workbench.pipelines.stages.acquire import load_rig_params, safety_limits
-from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, no_progress
+from workbench.pipelines.stages.engine import (
+    Artefacts,
+    Stage,
+    StageResult,
+    StepFn,
+    execute,
+    no_progress,
+    steps,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -151,13 +159,17 @@ def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: 
     base_params = load_rig_params("")
     params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
               "rig_params": base_params.digest()}
-    return execute(store, STAGE_DEF, params, [design_id],
-                   lambda: _compute(store, design_id, scenarios, options, base_params, params, progress_factory),
-                   force=force)
+    # each closed-loop run has its own progress line; then one line per step after them: the
+    # metrics, the figures and the recording written
+    with steps(progress_factory, "validate") as step:
+        return execute(store, STAGE_DEF, params, [design_id],
+                       lambda: _compute(store, design_id, scenarios, options, base_params, params, progress_factory,
+                                        step),
+                       force=force)
 
 
 def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_params, params,
-             progress_factory) -> Artefacts:
+             progress_factory, step: StepFn) -> Artefacts:
     import pandas as pd
 
     from workbench.pipelines.analysis.metrics import Limits, step_rows
@@ -178,12 +190,13 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
     events: list[dict] = []
     aborted: list[str] = []
     recorded: list[tuple[str, Recording, int, str]] = []
+    judged: list[tuple[Recording, list, list[float], dict, Scenario]] = []
     n_total = len(scenarios) * len(factories)
     done = 0
     for sc in scenarios:
         rig_params = dataclasses.replace(base_params, stiffness_n_per_m=sc.stiffness_n_per_m)
-        r, steps = sc.setpoint(ts_s)
-        transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in steps]
+        r, sp_steps = sc.setpoint(ts_s)
+        transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in sp_steps]
         runs[sc.name] = {}
         for name, make in factories.items():
             rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
@@ -198,18 +211,22 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
             if rec.aborted:
                 aborted.append(f"{sc.name}/{name}: {rec.aborted}")
                 events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)
-            base = {"scenario": sc.name, "controller": name, "kind": sc.kind,
-                    "stiffness_n_per_m": sc.stiffness_n_per_m}
-            rows.extend(step_rows(rec, steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
-                                  envelope_check=sc.envelope_check, base=base,
-                                  min_transit_s=transit, settle_s=settle_s))
+            judged.append((rec, sp_steps, transit, {"scenario": sc.name, "controller": name, "kind": sc.kind,
+                                                     "stiffness_n_per_m": sc.stiffness_n_per_m}, sc))
             log.info("validate %s %s (%d/%d)%s", sc.name, name, done, n_total,
                      f" ABORTED {rec.aborted}" if rec.aborted else "")
+
+    for i, (rec, sp_steps, transit, base, sc) in enumerate(judged):
+        step("metrics", i / len(judged))
+        rows.extend(step_rows(rec, sp_steps, ts_s=ts_s, limits=limits, tl=tl, tu=tu,
+                              envelope_check=sc.envelope_check, base=base,
+                              min_transit_s=transit, settle_s=settle_s))
 
     def write_validation(d) -> None:
         with d.recording("validation", session={"stage": STAGE, "design": design_id},
                          manifest={"design": design_id, "params": params}) as mc:
-            for prefix, rec, start_ns, rig_id in recorded:
+            for i, (prefix, rec, start_ns, rig_id) in enumerate(recorded):
+                step("recording", i / len(recorded))
                 write_recording(mc, rec, prefix=prefix, t0_ns=start_ns, rig_id=rig_id)
 
     art = Artefacts(writers=[write_validation])
@@ -219,7 +236,7 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
                                              "iae_n_s": "N*s", "time_saturated_s": "s",
                                              "peak_pressure_pa": "Pa", "energy_j": "J",
                                              "envelope_excess_n": "N", "stiffness_n_per_m": "N/m"})
-    _figures(art, scenarios, runs, metrics, ts_s, tl, tu)
+    _figures(art, scenarios, runs, metrics, ts_s, tl, tu, step)
     summary = summary_table(metrics)
     art.table("summary", summary, units={})
     # the same rows as JSON, so that `workbench run` can print them from a cache hit without pandas
@@ -273,19 +290,22 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu) -> None:
+def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu, step: StepFn) -> None:
+    """The ladders and envelopes as SVG (long traces: the report zooms them), the comparison as PNG."""
     from workbench.pipelines.figures.validate import comparison_figure, envelope_figure, ladder_figure
 
-    for sc in scenarios:
-        name = f"fig_{sc.name}.png"
+    for i, sc in enumerate(scenarios):
+        step("figures", i / len(scenarios))
         title = f"{sc.name}: {sc.stiffness_n_per_m / 1e3:g} kN/m"
         if sc.envelope_check and "qft" in runs[sc.name]:
-            _, steps = sc.setpoint(ts_s)
-            fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], steps, ts_s, tl, tu)
-            art.figure(f"fig_{sc.name}_envelope.png", figure_png(fig),
+            _, sp_steps = sc.setpoint(ts_s)
+            fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], sp_steps, ts_s,
+                                  tl, tu)
+            art.figure(f"fig_{sc.name}_envelope.svg", figure_svg(fig).encode(),
                        f"{title}: QFT response inside the Tl/Tu step envelope")
         fig = ladder_figure(title + " (force against set-point)", runs[sc.name])
-        art.figure(name, figure_png(fig), f"{title}: force against set-point, every controller")
+        art.figure(f"fig_{sc.name}.svg", figure_svg(fig).encode(), f"{title}: force against set-point, every controller")
+    step("figures", 1.0)
     if (metrics["kind"] == "ladder").any():
         art.figure("fig_comparison.png", figure_png(comparison_figure(metrics)),
                    "QFT against PID across the stiffness range (ladder)")

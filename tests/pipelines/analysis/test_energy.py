@@ -171,6 +171,9 @@ def test_energy_command_stores_the_comparison(tmp_path):
     runner = CliRunner(env={"COLUMNS": "250"})
     res = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "step", "--json"])
     assert res.exit_code == 0, res.output
+    # one progress line per step on stderr: each closed-loop run, the figures, the recording written
+    for line in ("energy: step hybrid", "energy: step valve", "energy: figures", "energy: recording"):
+        assert line in res.stderr
     rows = json.loads(res.stdout)
     (row,) = rows
     assert row["test"] == "step" and row["paper_saving_percent"] == 60.71
@@ -179,7 +182,9 @@ def test_energy_command_stores_the_comparison(tmp_path):
     assert abs(saving - row["saving_hybrid_no_regen_vs_valve_fixed_pump_percent"]) < 1e-9
     store = Store(tmp_path)
     v = store.load("latest:energy")
-    assert "energy_step.png" in v.files and v.manifest["assumptions"]
+    assert "energy_step.svg" in v.files and "energy_summary.png" in v.files and v.manifest["assumptions"]
+    svg = v.files["energy_step.svg"].read_text()
+    assert svg.startswith("<svg") and "force [N]" in svg and "daN" not in svg  # SI outside the paper section
     again = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "step"])
     assert again.exit_code == 0 and "cached" in again.stdout
     bad = runner.invoke(app, ["--store", str(tmp_path), "energy", "--tests", "ramp"])

@@ -114,3 +114,69 @@ def test_paper_sweep_is_the_papers_question():
             "moving_mass_kg"} <= names
     df = sw.with_samples(64).samples_table()
     assert df["stiffness_n_per_m"].between(20e3, 90e3).all()
+
+
+SCENARIO_FILE = """
+[[scenario]]
+name = "soft"
+stiffness_n_per_m = 25000.0
+preload_n = 1000.0
+levels_n = [1500.0, 1200.0]
+step_duration_s = 2.0
+
+[[scenario]]
+name = "stiff"
+stiffness_n_per_m = 80000.0
+levels_n = [2500.0]
+"""
+
+
+def test_scenario_files_join_the_sweep_relative_to_the_sweep_file(tmp_path):
+    (tmp_path / "scen").mkdir()
+    (tmp_path / "scen" / "rig-b.toml").write_text(SCENARIO_FILE, encoding="utf-8")
+    p = tmp_path / "s.toml"
+    p.write_text('samples = 4\ncontrollers = ["pid30"]\nscenarios = ["ladder_50kN", "scen/rig-b.toml"]\n',
+                 encoding="utf-8")
+    sw = load_sweep(p)
+    assert [s.name for s in sw.scenarios] == ["ladder_50kN", "soft", "stiff"]
+    soft = sw.scenarios[1]
+    assert soft.stiffness_n_per_m == 25000.0 and soft.levels_n == (1500.0, 1200.0) and soft.step_duration_s == 2.0
+    # an absolute path works from anywhere; the file's scenarios (not its path) are the parameters
+    again = sweep_from_mapping({"samples": 4, "controllers": ["pid30"],
+                                "scenarios": ["ladder_50kN", str(tmp_path / "scen" / "rig-b.toml")]})
+    assert again.to_dict() == sw.to_dict()
+    (tmp_path / "scen" / "rig-b.toml").write_text(SCENARIO_FILE.replace("25000.0", "26000.0"), encoding="utf-8")
+    assert load_sweep(p).to_dict() != sw.to_dict()
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, ["scenarios[0]", "missing.toml", "no such scenario file"]),
+    ('[[scenario]]\nname = "x"\nstifness_n_per_m = 1.0\n', ["scenarios[0]", "stifnes"]),
+    ('[[scenario]]\nname = "x"\nstiffness_n_per_m = 1.0\n', ["scenarios[0]", "stiffness_n_per_m", "range"]),
+    ('[[scenario]]\nname = "ladder_50kN"\n', ["repeat", "ladder_50kN"]),
+    ("not toml [", ["scenarios[0]", "not valid TOML"]),
+])
+def test_a_bad_scenario_file_is_an_error_naming_it_before_anything_runs(tmp_path, content, words):
+    if content is not None:
+        (tmp_path / "missing.toml").write_text(content, encoding="utf-8")
+    p = tmp_path / "s.toml"
+    p.write_text('samples = 4\ncontrollers = ["pid30"]\nscenarios = ["missing.toml", "ladder_50kN"]\n',
+                 encoding="utf-8")
+    with pytest.raises(CampaignError) as err:
+        load_sweep(p)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_the_sweep_command_refuses_a_bad_scenario_file_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from workbench.pipelines.cli.app import app
+
+    p = tmp_path / "s.toml"
+    p.write_text('samples = 4\ncontrollers = ["pid30"]\nscenarios = ["nope.toml"]\n', encoding="utf-8")
+    res = CliRunner().invoke(app, ["--store", str(tmp_path / "store"), "sweep", str(p)])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    (line,) = res.stderr.strip().splitlines()
+    assert "nope.toml" in line and "no such scenario file" in line
+    assert not (tmp_path / "store" / "cache").exists()  # nothing ran

@@ -127,16 +127,20 @@ def test_report_embeds_every_figure(campaign_store):
     parser = _Images()
     parser.feed(html)
     store = Store(root)
-    stored = 0
+    stored_png: list[str] = []
+    stored_svg: list[str] = []
     for r in summary["results"]:
         if r["stage"] in ("validate", "energy"):
-            stored += len(store.load(r["id"]).manifest.get("figures", {}))
+            for name in store.load(r["id"]).manifest.get("figures", {}):
+                (stored_svg if name.endswith(".svg") else stored_png).append(name)
     n_ident = 1  # the FRF; the fits (long traces) are inline SVG, zoomable
     assert all(f'<figure id="fig-fit-{i}" class="fig zoom"><svg' in html for i in range(3))
-    assert stored >= 3
-    assert len(parser.srcs) == stored + n_ident + len(DESIGN_FIGURES)
+    # the ladders and envelopes (long traces) are stored as SVG and embedded inline, zoomable
+    assert len(stored_svg) >= 3 and "fig_ladder_50kN.svg" in stored_svg and stored_png == ["fig_comparison.png"]
+    assert all(f'<figure id="stored-{Path(n).stem}" class="fig zoom"><svg' in html for n in stored_svg)
+    assert len(parser.srcs) == len(stored_png) + n_ident + len(DESIGN_FIGURES)
     assert all(s.startswith("data:image/png;base64,") for s in parser.srcs)
-    assert html.count('id="stored-') == stored
+    assert html.count('id="stored-') == len(stored_png) + len(stored_svg)
     assert "QFT against" in html and "Lineage" in html
 
 
@@ -231,19 +235,21 @@ def test_report_renders_in_headless_chromium(campaign_store, viewport_width):
             page.on("request", lambda r: requests.append(r.url))
             page.goto(path.as_uri(), wait_until="load")
             out = page.evaluate(_LAYOUT_JS)
-            # a long trace zooms under the wheel and a double click resets it
-            svg = page.locator("#fig-fit-0 svg")
-            svg.scroll_into_view_if_needed()
-            box = svg.bounding_box()
-            assert box is not None
-            home = svg.get_attribute("viewBox")
-            page.mouse.move(box["x"] + 0.3 * box["width"], box["y"] + 0.2 * box["height"])
-            page.mouse.wheel(0, -300)
-            page.wait_for_function("(h) => document.querySelector('#fig-fit-0 svg').getAttribute('viewBox') !== h",
-                                   arg=home)
-            zoomed = [float(x) for x in (svg.get_attribute("viewBox") or "").split()]
-            svg.dblclick()
-            reset = svg.get_attribute("viewBox")
+            # a long trace (a fit, a validation ladder) zooms under the wheel and a double click resets it
+            zooms = []
+            for fig_id in ("fig-fit-0", "stored-fig_ladder_50kN"):
+                svg = page.locator(f"#{fig_id} svg")
+                svg.scroll_into_view_if_needed()
+                box = svg.bounding_box()
+                assert box is not None
+                home = svg.get_attribute("viewBox")
+                page.mouse.move(box["x"] + 0.3 * box["width"], box["y"] + 0.2 * box["height"])
+                page.mouse.wheel(0, -300)
+                page.wait_for_function(f"(h) => document.querySelector('#{fig_id} svg').getAttribute('viewBox') !== h",
+                                       arg=home)
+                zoomed = [float(x) for x in (svg.get_attribute("viewBox") or "").split()]
+                svg.dblclick()
+                zooms.append((home, zoomed, svg.get_attribute("viewBox")))
             # the check itself: an element wider than the page outside a scroll box is seen
             page.evaluate("() => document.body.insertAdjacentHTML('beforeend', "
                           "'<p id=\"too-wide\" style=\"width: 3000px\">x</p>')")
@@ -252,8 +258,9 @@ def test_report_renders_in_headless_chromium(campaign_store, viewport_width):
             browser.close()
     assert out["scrollWidth"] <= out["width"], out["wide"][:10]
     assert out["wide"] == []
-    width0 = float((home or "").split()[2])
-    assert 0 < zoomed[2] < width0 and reset == home
+    for home, zoomed, reset in zooms:
+        width0 = float((home or "").split()[2])
+        assert 0 < zoomed[2] < width0 and reset == home
     assert control["scrollWidth"] > control["width"] and any("too-wide" in w for w in control["wide"])
     figures = out["figures"]
     assert set(DESIGN_FIGURES) <= set(figures)

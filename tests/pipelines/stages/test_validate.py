@@ -64,11 +64,20 @@ def test_the_papers_controller_runs_the_step(tmp_path, scenarios):
     store = Store(tmp_path / "store")
     vid = _design_version(store, paper_g(), paper_f(), "paper")
     res = CliRunner(env={"COLUMNS": "250"}).invoke(
-        app, ["--store", str(tmp_path / "store"), "-q", "validate", vid, "--scenarios", str(scenarios),
+        app, ["--store", str(tmp_path / "store"), "validate", vid, "--scenarios", str(scenarios),
               "--baselines", "pid75"])
     assert res.exit_code == 0, res.output
+    # a progress line per closed-loop run, then one per step after them, in this order
+    lines = ["validate step_50kN qft", "validate step_50kN pid75", "validate: metrics", "validate: figures",
+             "validate: recording"]
+    at = [res.stderr.find(line) for line in lines]
+    assert all(i >= 0 for i in at) and at == sorted(at), res.stderr
     store = Store(tmp_path / "store")
-    m = store.load(res.stdout.split()[0]).tables["metrics"]
+    v = store.load(res.stdout.split()[0])
+    # the ladder is a long trace: stored as SVG (decimated; the report zooms it), forces in N
+    svg = v.files["fig_step_50kN.svg"].read_text()
+    assert svg.startswith("<svg") and "force [N]" in svg and v.manifest["figures"]["fig_step_50kN.svg"]
+    m = v.tables["metrics"]
     assert set(m["controller"]) == {"qft", "pid75"}
     qft = m[m["controller"] == "qft"].iloc[0]
     assert qft["overshoot"] < 0.10 and abs(qft["sse_rel"]) < 0.01, qft.to_dict()
