@@ -174,3 +174,55 @@ def sensitivity(runs: pd.DataFrame, param_names: Sequence[str]) -> pd.DataFrame:
         df["rank"] = (df.assign(a=df["spearman_rho"].abs())
                       .groupby(["controller", "scenario", "spec"])["a"].rank(ascending=False, method="min"))
     return df
+
+
+def runs_table(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The runs of a sweep version from its tables: the ``runs-NNNNN`` parts concatenated in order."""
+    import pandas as pd
+
+    names = sorted(n for n in tables if n.startswith("runs-"))
+    if not names:
+        raise ValueError("no runs-* table: not a sweep version")
+    return pd.concat([tables[n] for n in names], ignore_index=True)
+
+
+def violation_by_bins(runs: pd.DataFrame, param: str, *, spec: str = "all", n_bins: int = 8,
+                      max_distinct: int = 12) -> pd.DataFrame:
+    """The violation probability of ``spec`` (``all``: any spec) against ``param``, binned, with
+    its 95 % Wilson interval: one row per controller, scenario and bin (feasible runs only).
+
+    A parameter with at most ``max_distinct`` values (a ``choice``, a fixed value) gets one bin
+    per value; otherwise the bins are its quantiles (``n_bins`` of them, fewer when values repeat),
+    so each holds about the same number of runs. Columns: ``controller``, ``scenario``, ``bin``,
+    ``low``, ``high``, ``centre`` (the median of the bin's values), ``runs``, ``violations``,
+    ``violation_probability``, ``ci_low``, ``ci_high``."""
+    import pandas as pd
+
+    col = "passed" if spec == "all" else f"ok_{spec}"
+    feas = runs[runs["feasible"]]
+    x_all = feas[param].to_numpy(dtype=float)
+    values = np.unique(x_all[np.isfinite(x_all)])
+    if len(values) <= max_distinct:
+        edges = None
+    else:
+        edges = np.unique(np.quantile(x_all, np.linspace(0.0, 1.0, n_bins + 1)))
+    rows = []
+    for (controller, scenario), g in feas.groupby(["controller", "scenario"], sort=True):
+        x = g[param].to_numpy(dtype=float)
+        bad = ~g[col].to_numpy(dtype=bool)
+        if edges is None:
+            groups = [(i, v, v, x == v) for i, v in enumerate(values)]
+        else:
+            idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+            groups = [(i, edges[i], edges[i + 1], idx == i) for i in range(len(edges) - 1)]
+        for i, lo, hi, mask in groups:
+            n = int(mask.sum())
+            if n == 0:
+                continue
+            k = int(bad[mask].sum())
+            ci_lo, ci_hi = wilson_interval(k, n)
+            rows.append({"controller": controller, "scenario": scenario, "bin": i, "low": float(lo),
+                         "high": float(hi), "centre": float(np.median(x[mask])), "runs": n, "violations": k,
+                         "violation_probability": k / n, "ci_low": ci_lo, "ci_high": ci_hi})
+    return pd.DataFrame(rows, columns=["controller", "scenario", "bin", "low", "high", "centre", "runs",
+                                       "violations", "violation_probability", "ci_low", "ci_high"])

@@ -41,7 +41,7 @@ def figure_png(fig, dpi: int = 100) -> bytes:
     return _figure_png(fig, dpi=dpi, tight=False)
 
 STAGE = "report"
-ORDER = ("acquire", "identify", "identify_import", "design", "validate", "energy")
+ORDER = ("acquire", "identify", "identify_import", "design", "validate", "energy", "sweep")
 TITLES = {
     "acquire": "Experiments (PRBS acquisition)",
     "identify": "Identification: process models, uncertainty and the plant family",
@@ -49,6 +49,7 @@ TITLES = {
     "design": "QFT design: templates, bounds, loop, prefilter and verification",
     "validate": "Validation on set-point ladders: QFT against the baselines",
     "energy": "Energy: hybrid actuator against a valve-controlled system",
+    "sweep": "Robustness: Monte-Carlo sweep over the rig's physics",
 }
 #: Columns where "yes" is the bad answer (coloured red when true).
 BAD_WHEN_TRUE = {"limited": False, "drift_detected": False, "aborted": False, "saturated": False,
@@ -294,6 +295,11 @@ def _summary(lin: _Lineage) -> Section:
     if vt is not None:
         sec.heading("Validated (closed loop on the simulated rig, per stiffness)")
         sec.table(vt, good={"all pass": True})
+    sweep = lin.last("sweep")
+    if sweep is not None and "pass_rates" in sweep.tables:
+        sec.heading(f"Robustness (sweep {sweep.manifest.get('sweep', '')}: runs meeting every spec, 95 % Wilson "
+                    "interval)")
+        sec.table(_sweep_overall(sweep.tables["pass_rates"]))
     if not sec.parts:
         sec.text("Nothing to summarise: this lineage has no identification, design or validation.")
     return sec
@@ -410,6 +416,99 @@ def _validate_section(v) -> Section:
     return sec
 
 
+def _pct(p: float, lo: float, hi: float) -> str:
+    return "–" if not np.isfinite(p) else f"{100 * p:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _sweep_overall(rates: pd.DataFrame) -> pd.DataFrame:
+    a = rates[rates["spec"] == "all"]
+    return pd.DataFrame({
+        "controller": a["controller"], "scenario": a["scenario"], "runs": a["runs"], "passed": a["passed"],
+        "pass rate [%]": [_pct(r.pass_rate, r.ci_low, r.ci_high) for r in a.itertuples()],
+        "violation probability [%]": [_pct(r.violation_probability, r.violation_ci_low, r.violation_ci_high)
+                                      for r in a.itertuples()],
+        "infeasible": a["infeasible"]})
+
+
+def _sweep_section(v) -> Section:
+    """A sweep version: pass rates per spec, the worst runs, the sensitivity ranking and the plots
+    (violation probability against each parameter, the worst cases), all from its stored tables."""
+    from workbench.pipelines.analysis.robustness import SPECS, runs_table
+    from workbench.pipelines.figures.sweep import top_parameters, violation_figure, worst_cases_figure
+
+    m = v.manifest
+    sec = Section(f"{TITLES['sweep']} ({m.get('sweep', '')})", anchor=f"sweep-{v.info['id']}")
+    _notes(sec, v)
+    runs = runs_table(v.tables)
+    params = [p for p in (m.get("parameters") or []) if p in runs.columns]
+    n_infeasible = int((~runs["feasible"].astype(bool)).sum())
+    sec.text(f"{m.get('samples')} samples ({m.get('sampler')} sampler) of {len(params)} quantities "
+             f"({', '.join(params) or 'none'}) x {len(m.get('controllers') or [])} controllers "
+             f"({', '.join(m.get('controllers') or [])}) x {len(m.get('scenarios') or [])} scenarios = "
+             f"{len(runs)} closed-loop runs, judged against the spec of {m.get('spec_source', '?')}."
+             + (f" {n_infeasible} runs could not start (the rig has no steady state at the preload) and are left "
+                "out of the statistics." if n_infeasible else ""))
+    sec.text("Specs: overshoot, settling, steady-state error (sse), the Tl/Tu envelope and no safety stop; "
+             "'all' is every one of them. Each cell is the pass rate with its 95 % Wilson score interval.")
+    rates = v.tables["pass_rates"]
+    sec.heading("Pass rates per spec")
+    rows = []
+    for (controller, scenario), g in rates.groupby(["controller", "scenario"], sort=False):
+        row: dict[str, Any] = {"controller": controller, "scenario": scenario, "runs": int(g["runs"].iloc[0])}
+        for r in g.itertuples():
+            row[f"{r.spec} [%]"] = _pct(r.pass_rate, r.ci_low, r.ci_high)
+        rows.append(row)
+    sec.table(pd.DataFrame(rows))
+    sec.table(_sweep_overall(rates))
+    sec.details(f"every pass-rate row ({len(rates)} rows of pass_rates.parquet)", styled_table(rates))
+
+    worst = v.tables["worst_runs"]
+    sec.heading("Worst runs (each reproducible: the sample's parameters and its noise seed)")
+    if len(worst):
+        shown = worst[["controller", "scenario", "sample", "seed", *[p for p in params if p in worst.columns]]].copy()
+        shown["failed specs"] = [", ".join(sp for sp in SPECS if not bool(r[f"ok_{sp}"])) or "none"
+                                 for r in worst.to_dict(orient="records")]
+        shown["worst overshoot [%]"] = 100 * worst["overshoot_worst"]
+        shown["worst settling [s]"] = worst["settling_time_worst_s"]
+        shown["worst sse [%]"] = 100 * worst["sse_rel_worst"]
+        shown["envelope excess [N]"] = worst["envelope_excess_worst_n"]
+        shown["safety stop"] = worst["aborted"].replace("", "–")
+        sec.table(shown)
+    sens = v.tables["sensitivity"]
+    sec.heading("Sensitivity: the parameters ranked by |Spearman rank correlation| with each failure mode")
+    srows = []
+    if len(sens):
+        for (controller, scenario, spec), g in sens.groupby(["controller", "scenario", "spec"], sort=False):
+            ranked = g[np.isfinite(g["spearman_rho"].to_numpy(dtype=float))].sort_values(["rank", "parameter"])
+            if not len(ranked):
+                continue
+            row = {"controller": controller, "scenario": scenario, "failure mode": spec,
+                   "failures": f"{int(g['failures'].iloc[0])}/{int(g['runs'].iloc[0])}"}
+            for j, r in enumerate(ranked.head(3).itertuples(), start=1):
+                row[f"#{j}"] = f"{r.parameter} (ρ = {r.spearman_rho:+.2f}, p = {number(float(r.p_value), 2)})"
+            srows.append(row)
+    if srows:
+        sec.table(pd.DataFrame(srows))
+        sec.details(f"every rank correlation ({len(sens)} rows of sensitivity.parquet)", styled_table(sens))
+    else:
+        sec.text("No failure mode has both failures and passes: nothing to rank.")
+    if params:
+        x, *rest = top_parameters(sens, params, 2)
+        y = rest[0] if rest else None
+        for i, scenario in enumerate(dict.fromkeys(runs["scenario"])):
+            sub = runs[runs["scenario"] == scenario]
+            sec.heading(f"Scenario {scenario}")
+            sec.figure(figure_png(violation_figure(sub, params, scenario)),
+                       f"{scenario}: the probability that a run violates any spec against each swept parameter "
+                       "(quantile bins, each about the same number of runs; bars: 95 % Wilson intervals).",
+                       fig_id=f"fig-sweep-violation-{i}")
+            sec.figure(figure_png(worst_cases_figure(sub, worst[worst["scenario"] == scenario], x, y)),
+                       f"{scenario}: every run against the two most influential parameters ({x}"
+                       f"{', ' + y if y else ''}); the worst runs are circled with their sample number.",
+                       fig_id=f"fig-sweep-worst-{i}")
+    return sec
+
+
 def _generic_section(stage: str, v) -> Section:
     sec = Section(TITLES.get(stage, stage), anchor=f"{stage}-{v.info['id']}")
     _notes(sec, v)
@@ -465,6 +564,8 @@ def report_html(store: Store, ref: str, step: Callable[[str], object] | None = N
                 sections.append(_design_section(v, lin))
             elif stage == "validate":
                 sections.append(_validate_section(v))
+            elif stage == "sweep":
+                sections.append(_sweep_section(v))
             else:
                 sections.append(_generic_section(stage, v))
     step("paper comparison")

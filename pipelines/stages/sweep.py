@@ -477,10 +477,9 @@ def gc_chunks(store: Store, *, all_chunks: bool = False, dry_run: bool = False) 
 
 def load_runs(version: Any) -> pd.DataFrame:
     """The runs table of a sweep version (its ``runs-*`` parts, concatenated in order)."""
-    import pandas as pd
+    from workbench.pipelines.analysis.robustness import runs_table
 
-    names = sorted(n for n in version.tables if n.startswith("runs-"))
-    return pd.concat([version.tables[n] for n in names], ignore_index=True)
+    return runs_table(version.tables)
 
 
 def sweep(store: Store, definition: SweepDef, options: ClusterOptions | None = None, *, force: bool = False,
