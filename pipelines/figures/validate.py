@@ -31,10 +31,10 @@ def ladder_figure(title: str, runs: dict, *, paper_units: bool = False):
     for name, rec in sorted(runs.items(), key=lambda kv: kv[0] == "qft"):
         t = np.asarray(rec["t_s"])
         if first and "setpoint_n" in rec.columns:
-            ax.plot(*decimate(t, conv(np.asarray(rec["setpoint_n"]))), "k--", lw=1.2, label="set-point")
+            ax.plot(*decimate(t, np.asarray(conv(np.asarray(rec["setpoint_n"])))), "k--", lw=1.2, label="set-point")
             first = False
         lw = 1.8 if name == "qft" else 1.1
-        ax.plot(*decimate(t, conv(np.asarray(rec["force_n"]))), lw=lw, color=COLOURS.get(name), label=name)
+        ax.plot(*decimate(t, np.asarray(conv(np.asarray(rec["force_n"])))), lw=lw, color=COLOURS.get(name), label=name)
         axu.plot(*decimate(t, np.asarray(rec["duty"])), lw=0.8, color=COLOURS.get(name), label=name,
                  alpha=1.0 if name == "qft" else 0.6)
     ax.set_ylabel(f"force [{unit}]")

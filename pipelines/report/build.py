@@ -430,6 +430,21 @@ def _sweep_overall(rates: pd.DataFrame) -> pd.DataFrame:
         "infeasible": a["infeasible"]})
 
 
+def _param_units(params) -> dict[str, str]:
+    """The unit of each swept quantity (RigParams' field metadata), for the table headers."""
+    from workbench.pipelines.config.sweep import quantity_info
+    from workbench.pipelines.errors import CampaignError
+
+    out = {}
+    for p in params:
+        try:
+            unit = quantity_info(p)[1]
+        except CampaignError:  # a quantity this version no longer knows: its name alone
+            unit = ""
+        out[p] = "" if unit in ("1", "-") else unit
+    return out
+
+
 def _sweep_section(v) -> Section:
     """A sweep version: pass rates per spec, the worst runs, the sensitivity ranking and the plots
     (violation probability against each parameter, the worst cases), all from its stored tables."""
@@ -473,7 +488,7 @@ def _sweep_section(v) -> Section:
         shown["worst sse [%]"] = 100 * worst["sse_rel_worst"]
         shown["envelope excess [N]"] = worst["envelope_excess_worst_n"]
         shown["safety stop"] = worst["aborted"].replace("", "–")
-        sec.table(shown)
+        sec.table(shown, units=_param_units(params))
     sens = v.tables["sensitivity"]
     sec.heading("Sensitivity: the parameters ranked by |Spearman rank correlation| with each failure mode")
     srows = []

@@ -80,7 +80,7 @@ def _compute(tests, noise, derivative_filter_s, seed, params, step: StepFn) -> A
     art.table("energy", table, units={c: ("J" if c.endswith("_j") else "%" if c.endswith("_percent")
                                           else "N" if c.endswith("_n") else "m^3" if c.endswith("_m3")
                                           else "") for c in table.columns if c != "test"})
-    step("figures")
+    step("figures", 0.0)
     figs = energy_figures(result)
     for i, (name, fig) in enumerate(figs.items()):
         step("figures", i / len(figs))
