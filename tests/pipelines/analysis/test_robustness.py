@@ -79,3 +79,38 @@ def test_infeasible_runs_are_counted_apart():
     rates = pass_rates(pd.concat([runs, bad], ignore_index=True)).set_index("spec")
     assert rates.loc["all", "runs"] == 50 and rates.loc["all", "infeasible"] == 3
     assert rates.loc["all", "passed"] == int(runs["passed"].sum())
+
+
+def _binned_runs(n: int = 400, seed: int = 1) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(20e3, 90e3, n)
+    delay = rng.choice([0, 2, 4], n)
+    # failures grow with stiffness: P(fail) = (k - 20e3) / 70e3
+    passed = rng.uniform(size=n) > (k - 20e3) / 70e3
+    return pd.DataFrame({"controller": "qft", "scenario": "s", "stiffness_n_per_m": k, "compute_delay_samples": delay,
+                         "passed": passed, "feasible": True})
+
+
+def test_violation_by_bins_counts_each_quantile_bin_with_its_interval():
+    from workbench.pipelines.analysis.robustness import violation_by_bins
+
+    runs = _binned_runs()
+    table = violation_by_bins(runs, "stiffness_n_per_m", n_bins=5)
+    assert len(table) == 5 and table["runs"].sum() == len(runs)
+    edges = np.quantile(runs["stiffness_n_per_m"], np.linspace(0, 1, 6))
+    for r in table.itertuples():
+        x = runs["stiffness_n_per_m"]
+        inside = (x >= edges[r.bin]) & ((x < edges[r.bin + 1]) if r.bin < 4 else (x <= edges[r.bin + 1]))
+        assert r.runs == int(inside.sum()) and r.violations == int((~runs["passed"][inside]).sum())
+        assert (r.ci_low, r.ci_high) == wilson_interval(r.violations, r.runs)
+        assert r.ci_low <= r.violation_probability <= r.ci_high
+    # the violation probability rises with stiffness, as the runs were drawn
+    p = table["violation_probability"].to_numpy()
+    assert p[-1] > p[0] + 0.4
+    # a parameter with few values gets one bin per value
+    by_delay = violation_by_bins(runs, "compute_delay_samples")
+    assert list(by_delay["low"]) == [0.0, 2.0, 4.0] and by_delay["runs"].sum() == len(runs)
+    # infeasible runs are left out
+    runs.loc[:9, "feasible"] = False
+    assert violation_by_bins(runs, "compute_delay_samples")["runs"].sum() == len(runs) - 10
+
