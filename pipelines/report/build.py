@@ -430,19 +430,10 @@ def _sweep_overall(rates: pd.DataFrame) -> pd.DataFrame:
         "infeasible": a["infeasible"]})
 
 
-def _param_units(params) -> dict[str, str]:
-    """The unit of each swept quantity (RigParams' field metadata), for the table headers."""
-    from workbench.pipelines.config.sweep import quantity_info
-    from workbench.pipelines.errors import CampaignError
-
-    out = {}
-    for p in params:
-        try:
-            unit = quantity_info(p)[1]
-        except CampaignError:  # a quantity this version no longer knows: its name alone
-            unit = ""
-        out[p] = "" if unit in ("1", "-") else unit
-    return out
+def _param_units(manifest: dict, params) -> dict[str, str]:
+    """The unit of each swept quantity as the sweep stored it (``parameter_units``), for the headers."""
+    units = manifest.get("parameter_units") or {}
+    return {p: ("" if units.get(p, "") in ("1", "-") else str(units.get(p, ""))) for p in params if p in units}
 
 
 def _sweep_section(v) -> Section:
@@ -488,7 +479,7 @@ def _sweep_section(v) -> Section:
         shown["worst sse [%]"] = 100 * worst["sse_rel_worst"]
         shown["envelope excess [N]"] = worst["envelope_excess_worst_n"]
         shown["safety stop"] = worst["aborted"].replace("", "–")
-        sec.table(shown, units=_param_units(params))
+        sec.table(shown, units=_param_units(m, params))
     sens = v.tables["sensitivity"]
     sec.heading("Sensitivity: the parameters ranked by |Spearman rank correlation| with each failure mode")
     srows = []

@@ -54,7 +54,7 @@ def _compute(tests, noise, derivative_filter_s, seed, params, step: StepFn) -> A
     import pandas as pd
 
     from workbench.design import paper
-    from workbench.pipelines.analysis.energy import compare_energy
+    from workbench.pipelines.analysis.energy import compare_energy, describe_test
     from workbench.pipelines.figures.energy import energy_figures
     from workbench.pipelines.figures.png import figure_png, figure_svg
     from workbench.pipelines.io.rigio import t_ns_of
@@ -85,9 +85,12 @@ def _compute(tests, noise, derivative_filter_s, seed, params, step: StepFn) -> A
     for i, (name, fig) in enumerate(figs.items()):
         step("figures", i / len(figs))
         if name == "energy_summary":
-            art.figure(f"{name}.png", figure_png(fig), name.replace("_", " "))
+            art.figure(f"{name}.png", figure_png(fig), "Energy of each test under every accounting, and the "
+                       "savings next to the paper's")
         else:  # a test's 40 s time series: zoomable in the report
-            art.figure(f"{name}.svg", figure_svg(fig).encode(), name.replace("_", " "))
+            test = name.removeprefix("energy_")
+            art.figure(f"{name}.svg", figure_svg(fig).encode(), f"{describe_test(test)}: force, chamber pressures "
+                       "and flows of both systems")
     art.manifest.update({
         "assumptions": result.assumptions,
         "report_tables": ["energy"],

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from workbench.pipelines.config.scenarios import Scenario
-from workbench.pipelines.config.sweep import BASELINE_CONTROLLERS, EXTRA_QUANTITIES, SweepDef
+from workbench.pipelines.config.sweep import BASELINE_CONTROLLERS, EXTRA_QUANTITIES, SweepDef, quantity_info
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, no_progress
 
@@ -539,6 +539,7 @@ def _artefacts(definition: SweepDef, common: SweepCommon, parts: Sequence[Path])
         "sweep": definition.name, "samples": definition.samples, "sampler": definition.sampler,
         "controllers": [n for n, _ in common.controllers], "scenarios": [s.name for s in common.scenarios],
         "runs": int(len(runs)), "parts": len(parts), "spec_source": common.judge.source,
-        "parameters": names, "report_tables": ["pass_rates", "worst_runs", "sensitivity"],
+        "parameters": names, "parameter_units": {n: quantity_info(n)[1] for n in names},
+        "report_tables": ["pass_rates", "worst_runs", "sensitivity"],
     })
     return art

@@ -96,6 +96,7 @@ def test_worst_runs_and_the_sensitivity_ranking_are_tabled(swept):
     vid, version, runs, html = swept
     section = html[html.index(f'<section id="sweep-{vid}">'):]
     assert "Worst runs" in section and "failed specs" in section
+    assert "moving mass [kg]" in section and "compute delay [samples]" in section  # units of the swept fields
     worst = version.tables["worst_runs"]
     worst_failed = worst[~worst["passed"]]
     assert len(worst_failed)
