@@ -430,10 +430,20 @@ def _sweep_overall(rates: pd.DataFrame) -> pd.DataFrame:
         "infeasible": a["infeasible"]})
 
 
-def _param_units(manifest: dict, params) -> dict[str, str]:
-    """The unit of each swept quantity as the sweep stored it (``parameter_units``), for the headers."""
+def _param_headers(manifest: dict, params) -> dict[str, str]:
+    """Column headers of the swept quantities: the name without its unit suffix and the unit
+    (``moving_mass_kg`` -> ``moving mass [kg]``), else the unit the sweep stored for it."""
+    from workbench.pipelines.figures.sweep import axis_label
+
     units = manifest.get("parameter_units") or {}
-    return {p: ("" if units.get(p, "") in ("1", "-") else str(units.get(p, ""))) for p in params if p in units}
+    out = {}
+    for p in params:
+        label, scale = axis_label(p)
+        if scale != 1.0:  # (stiffness: the table keeps N/m)
+            continue
+        unit = str(units.get(p, ""))
+        out[p] = label if "[" in label or unit in ("", "1", "-") else f"{label} [{unit}]"
+    return out
 
 
 def _sweep_section(v) -> Section:
@@ -479,7 +489,7 @@ def _sweep_section(v) -> Section:
         shown["worst sse [%]"] = 100 * worst["sse_rel_worst"]
         shown["envelope excess [N]"] = worst["envelope_excess_worst_n"]
         shown["safety stop"] = worst["aborted"].replace("", "–")
-        sec.table(shown, units=_param_units(m, params))
+        sec.table(shown.rename(columns=_param_headers(m, params)))
     sens = v.tables["sensitivity"]
     sec.heading("Sensitivity: the parameters ranked by |Spearman rank correlation| with each failure mode")
     srows = []
