@@ -44,7 +44,8 @@ def swept(tmp_path_factory):
     out = CliRunner(env={"COLUMNS": "250"}).invoke(app, ["--store", str(root), "-q", "report", res.id, "--json"])
     assert out.exit_code == 0, out.output
     doc = json.loads(out.stdout)
-    return res.id, version, load_runs(version), Path(doc["path"]).read_text(encoding="utf-8")
+    path = Path(doc["path"])
+    return res.id, version, load_runs(version), path.read_text(encoding="utf-8"), path
 
 
 class _Figures(HTMLParser):
@@ -66,7 +67,7 @@ class _Figures(HTMLParser):
 
 
 def test_the_report_has_a_sweep_section_with_its_plots(swept):
-    vid, version, runs, html = swept
+    vid, version, runs, html, _path = swept
     assert f'<section id="sweep-{vid}">' in html and "Robustness: Monte-Carlo sweep" in html
     parser = _Figures()
     parser.feed(html)
@@ -77,7 +78,7 @@ def test_the_report_has_a_sweep_section_with_its_plots(swept):
 
 
 def test_pass_rates_carry_their_wilson_intervals(swept):
-    vid, version, runs, html = swept
+    vid, version, runs, html, _path = swept
     assert runs["feasible"].all()
     failed = {c: int((~g["passed"]).sum()) for c, g in runs.groupby("controller")}
     assert any(failed.values()) and any(n < 12 for n in failed.values()), failed  # failures and passes
@@ -93,7 +94,7 @@ def test_pass_rates_carry_their_wilson_intervals(swept):
 
 
 def test_worst_runs_and_the_sensitivity_ranking_are_tabled(swept):
-    vid, version, runs, html = swept
+    vid, version, runs, html, _path = swept
     section = html[html.index(f'<section id="sweep-{vid}">'):]
     assert "Worst runs" in section and "failed specs" in section
     assert "moving mass [kg]" in section and "compute delay [samples]" in section  # units of the swept fields
@@ -110,3 +111,35 @@ def test_worst_runs_and_the_sensitivity_ranking_are_tabled(swept):
     for r in top.itertuples():
         assert f"{r.parameter} (ρ = {r.spearman_rho:+.2f}" in section
     assert "every rank correlation" in section and "every pass-rate row" in section
+
+
+_LAYOUT_JS = """() => {
+  const width = document.documentElement.clientWidth;
+  const figures = {};
+  for (const f of document.querySelectorAll('figure[id^="fig-sweep"]')) {
+    const img = f.querySelector('img');
+    figures[f.id] = !!img && img.complete && img.naturalWidth > 0;
+  }
+  return {width, scrollWidth: document.documentElement.scrollWidth, figures,
+          boxes: document.querySelectorAll('section[id^="sweep-"] .tbl').length};
+}"""
+
+
+@pytest.mark.parametrize("viewport_width", [1280, 800])
+def test_the_sweep_report_fits_the_page_in_headless_chromium(swept, viewport_width):
+    """Wide tables (the worst runs, the ranking) scroll inside their box; every plot decodes."""
+    from playwright.sync_api import sync_playwright
+
+    *_, report = swept
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path="/usr/bin/chromium",
+                                     args=["--headless", "--no-sandbox", "--disable-gpu"])
+        try:
+            page = browser.new_page(viewport={"width": viewport_width, "height": 900})
+            page.goto(report.as_uri(), wait_until="load")
+            out = page.evaluate(_LAYOUT_JS)
+        finally:
+            browser.close()
+    assert out["scrollWidth"] <= out["width"]
+    assert set(out["figures"]) == {"fig-sweep-violation-0", "fig-sweep-worst-0"} and all(out["figures"].values())
+    assert out["boxes"] >= 4
