@@ -452,7 +452,9 @@ def gc_chunks(store: Store, *, all_chunks: bool = False, dry_run: bool = False) 
     if not cache_dir.is_dir():
         return report
     live = set() if all_chunks else _live_chunk_digests(store)
-    with _cache_lock(cache_dir, fcntl.LOCK_EX | fcntl.LOCK_NB) as free:
+    # (a dry run deletes nothing: it takes no lock, so it also works on a store it may not write)
+    lock = contextlib.nullcontext(True) if dry_run else _cache_lock(cache_dir, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    with lock as free:
         if not free:
             report.in_use = True
             log.warning("a sweep is running on this store: the sweep chunk cache is left alone")

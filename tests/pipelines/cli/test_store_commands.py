@@ -244,7 +244,7 @@ def test_gc_cleans_the_sweep_chunk_cache(tmp_path, populate):
     entries, summary = _blocks(dry.stdout)
     assert sorted(entries[entries["kind"] == "sweep chunk"]["entry"]) == orphans
     assert summary.loc[0, "sweep chunks"] == "3" and summary.loc[0, "chunks kept"] == "1"
-    assert len(list(cache.iterdir())) == 5  # (with the lock file) nothing removed
+    assert sorted(p.name for p in cache.iterdir()) == sorted([*orphans, live.name])  # nothing removed, no lock taken
     with chunk_cache_in_use(cache):  # a sweep is running
         busy = json.loads(_invoke(tmp_path, "gc", "--json").stdout)["sweep_chunks"]
     assert busy["in_use"] and busy["chunks"] == [] and len(list(cache.glob("*.parquet"))) == 3
