@@ -85,42 +85,32 @@ LEAF_SIZE = 16
 GROUP_LEAVES = 16
 
 
-@numba.njit(cache=True)
-def _kd_leaves(u, v, leaf_size):  # pragma: no cover - numba
+def _kd_leaves(u: np.ndarray, v: np.ndarray, leaf_size: int) -> tuple[np.ndarray, np.ndarray]:
     """A k-d ordering of the points (u, v): median splits along the wider axis down to leaves
     of at most ``leaf_size`` points. Returns the permutation and the leaf starts (with n at the
-    end); consecutive leaves are neighbours in the tree (depth-first order)."""
+    end); consecutive leaves are neighbours in the tree (depth-first order).
+
+    Plain numpy (a few dozen sorts of a few hundred points per design frequency): compiled, it
+    cost more to compile than every call of a design (numba's argsort)."""
     n = u.shape[0]
     perm = np.arange(n)
-    starts = np.empty(n + 1, dtype=np.int64)
-    n_leaves = 0
-    stack_s = np.empty(2 * n + 2, dtype=np.int64)
-    stack_e = np.empty(2 * n + 2, dtype=np.int64)
-    top = 0
-    stack_s[0] = 0
-    stack_e[0] = n
-    top = 1
-    while top > 0:
-        top -= 1
-        s = stack_s[top]
-        e = stack_e[top]
+    starts: list[int] = []
+    stack = [(0, n)]
+    while stack:
+        s, e = stack.pop()
         if e - s <= leaf_size:
-            starts[n_leaves] = s
-            n_leaves += 1
+            starts.append(s)
             continue
-        seg = perm[s:e].copy()
+        seg = perm[s:e]
         us = u[seg]
         vs = v[seg]
         key = us if us.max() - us.min() >= vs.max() - vs.min() else vs
-        perm[s:e] = seg[np.argsort(key)]
+        perm[s:e] = seg[np.argsort(key, kind="stable")]
         mid = s + (e - s) // 2
-        stack_s[top] = mid          # right half after the left one: depth-first, left to right
-        stack_e[top] = e
-        stack_s[top + 1] = s
-        stack_e[top + 1] = mid
-        top += 2
-    starts[n_leaves] = n
-    return perm, starts[:n_leaves + 1]
+        stack.append((mid, e))      # right half after the left one: depth-first, left to right
+        stack.append((s, mid))
+    starts.append(n)
+    return perm, np.asarray(starts, dtype=np.int64)
 
 
 @numba.njit(cache=True)

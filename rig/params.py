@@ -26,6 +26,9 @@ from typing import Any
 
 from workbench.rig.base import RigParamError
 
+#: RK4's stability interval on the negative real axis is |lambda dt| <= 2.785 (rounded down)
+RK4_STABILITY_BOUND = 2.78
+
 __all__ = ["RigParams", "PARAM_GROUPS", "DEFAULT_TOML_PATH"]
 
 #: The packaged defaults file (the same values as ``RigParams()``, commented with units).
@@ -172,6 +175,28 @@ class RigParams:
     def n_substeps(self) -> int:
         """RK4 steps per sample period (``ts_s / dt_s``)."""
         return int(round(self.ts_s / self.dt_s))
+
+    @property
+    def stiction_rate_1_s(self) -> float:
+        """F_s / (m v_eps), 1/s: the rate of the regularised seal-stiction mode, the fastest
+        mode of the model near zero speed (``rig/MODEL.md``, "Integration")."""
+        return self.seal_breakaway_n / (self.moving_mass_kg * self.seal_reg_speed_m_s)
+
+    @property
+    def rk4_stable(self) -> bool:
+        """Whether ``dt_s`` keeps RK4 stable on the stiction mode (rate x dt_s <= 2.78)."""
+        return self.stiction_rate_1_s * self.dt_s <= RK4_STABILITY_BOUND
+
+    def with_stable_step(self, margin: float = 0.8) -> RigParams:
+        """These parameters, with ``dt_s`` shortened to ``ts_s / n`` (the smallest integer n with
+        rate x dt_s <= ``margin`` x 2.78) when the stiction mode would make RK4 unstable at the
+        given ``dt_s``; the same object when it is stable. The physics is unchanged: only the
+        integration step. Monte-Carlo sweeps draw light, high-friction rigs for which the
+        default step of Ts/50 is unstable."""
+        if self.rk4_stable:
+            return self
+        n = math.ceil(self.ts_s * self.stiction_rate_1_s / (margin * RK4_STABILITY_BOUND))
+        return dataclasses.replace(self, dt_s=self.ts_s / n)
 
     # --- (de)serialisation -----------------------------------------------------------------
     @classmethod

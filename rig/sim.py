@@ -179,10 +179,9 @@ class SimulatedRig:
         self._closed = False
         self._last: Sample | None = None
         # RK4 stability on the regularised-stiction mode F_s / (m v_eps) (rig/MODEL.md, "Integration")
-        lam = params.seal_breakaway_n / (params.moving_mass_kg * params.seal_reg_speed_m_s)
-        if lam * params.dt_s > 2.78:
-            log.warning("dt_s = %g s exceeds the RK4 stability bound 2.78/%.3g s^-1 of the stiction mode",
-                        params.dt_s, lam)
+        if not params.rk4_stable:
+            log.warning("dt_s = %g s exceeds the RK4 stability bound 2.78/%.3g s^-1 of the stiction mode "
+                        "(RigParams.with_stable_step() shortens it)", params.dt_s, params.stiction_rate_1_s)
 
     # --- Rig protocol ----------------------------------------------------------------------
     @property

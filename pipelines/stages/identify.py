@@ -90,7 +90,9 @@ def identify(store: Store, acq_refs: list[str], options: IdentifyOptions, *, for
     """Identify every acquisition of ``acq_refs`` and build the family; one store version.
 
     ``progress_factory`` (see :mod:`workbench.pipelines.stages.engine`) gets one progress line per
-    step: each experiment (by its label), the joint fit and family, the figures."""
+    step: each experiment (by its label), the joint fit and family. The figures (the fits with their
+    residual tests, the FRF: the paper's Figs. 10 and 11) are drawn by the report from the stored
+    tables, not here."""
     ids = [store.resolve(r) for r in acq_refs]
     if len(set(ids)) != len(ids):
         raise PipelineError(f"an acquisition is listed twice: {ids}")
@@ -108,7 +110,6 @@ def _identify(store: Store, ids: list[str], options: IdentifyOptions, step) -> A
     import pandas as pd
 
     from workbench.ident import Family, check_consistency, fit_joint, fit_p2, frf_prbs, track_plant
-    from workbench.pipelines.figures.ident import plot_fit, plot_frequency_responses
 
     exps = [_experiment(store, i) for i in ids]
     exps.sort(key=lambda e: e[2])  # by stiffness
@@ -155,14 +156,6 @@ def _identify(store: Store, ids: list[str], options: IdentifyOptions, step) -> A
     if extra:
         art.table("structure_" + options.structure, _models_df(extra), units={})
     art.json["family"] = fam
-    step("figures")
-    for (_vid, label, _k, u, y, _ts, _p), m in zip(exps, models, strict=True):
-        name = f"fig_fit_{label.replace(' ', '').replace('/', '_per_')}.png"
-        fig = plot_fit(m, u, y, title=f"{label}: measured and simulated force (P2, fit {m.fit_percent:.1f} %)")
-        art.figure(name, figure_png(fig),
-                   f"Identification at {label}: measured against simulated force (the paper's Fig. 10)")
-    art.figure("fig_frf.png", figure_png(plot_frequency_responses(models, frfs, labels=[e[1] for e in exps])),
-               "Frequency responses of every experiment with its model (the paper's Fig. 11)")
     art.manifest.update({
         "acquisitions": ids,
         "envelope": fam["envelope"],

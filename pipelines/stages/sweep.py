@@ -145,7 +145,9 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
     meta: list[tuple[dict[str, Any], Scenario, str, Any]] = []
     for row in samples.to_dict(orient="records"):
         over = {f: float(row[f]) for f in fields}
-        params = dataclasses.replace(base, **over)
+        # a sampled rig may be light and sticky enough that RK4 at the default step is unstable on
+        # its stiction mode: integrate it with a shorter step (same physics; dt_s is in the row)
+        params = dataclasses.replace(base, **over).with_stable_step()
         delay = int(row.get("compute_delay_samples", 0))
         for sc in common.scenarios:
             rig_params = params if "stiffness_n_per_m" in over else dataclasses.replace(
@@ -154,6 +156,7 @@ def run_chunk(common: SweepCommon, samples: pd.DataFrame) -> pd.DataFrame:
             base_row = {"sample": int(row["sample"]), "seed": int(row["seed"]),
                         **{n: row[n] for n in common.param_names},
                         "stiffness_n_per_m": rig_params.stiffness_n_per_m, "compute_delay_samples": delay,
+                        "dt_s": rig_params.dt_s,
                         "scenario": sc.name}
             try:  # can this rig hold the scenario's preload at all (a steady state inside the stroke)?
                 SimulatedRig(rig_params, noise=False).start(sc.preload_n)

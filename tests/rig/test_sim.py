@@ -195,3 +195,29 @@ def test_compiled_plant_snapshot_and_commit_are_stepping() -> None:
     assert rig.step(0.4) == ref.step(0.4)  # same generator position
     with pytest.raises(RigError, match="snapshot"):
         rig.commit_compiled(snap, x, 1, samples[-1])  # stale: the rig moved on
+
+
+def test_a_light_sticky_rig_gets_a_step_rk4_is_stable_with() -> None:
+    """A sampled rig that is light and sticky (5 kg, 120 N breakaway) has a stiction mode faster
+    than RK4 at Ts/50 can integrate: ``with_stable_step`` shortens only ``dt_s``, and the result
+    then agrees with a much finer step, which the default step's does not."""
+    sticky = dataclasses.replace(P, moving_mass_kg=5.0, seal_breakaway_n=120.0)
+    assert not sticky.rk4_stable
+    stable = sticky.with_stable_step()
+    assert stable.rk4_stable and stable.dt_s < sticky.dt_s
+    assert dataclasses.replace(stable, dt_s=sticky.dt_s) == sticky  # nothing else changed
+    assert P.with_stable_step() is P  # a stable rig is left alone
+    fine = dataclasses.replace(sticky, dt_s=stable.dt_s / 4)
+    duty = prbs(n_bits=6, bit_period_s=0.05, n_periods=2, offset=0.3, amplitude=0.4)
+
+    def velocity(params: RigParams) -> np.ndarray:  # the piston's speed, from its position
+        rig = SimulatedRig(params, noise=False)
+        rig.start(2000.0)
+        return np.diff(np.asarray(rig.run_open_loop(duty)["position_m"])) / params.ts_s
+
+    ref = velocity(fine)
+    scale = np.max(np.abs(ref))
+    err_stable = np.max(np.abs(velocity(stable) - ref)) / scale
+    err_default = np.max(np.abs(velocity(sticky) - ref)) / scale
+    assert err_stable < 1e-3
+    assert err_default > 10 * err_stable

@@ -75,9 +75,10 @@ def test_family_and_frf_artefacts(paper_identification):
     assert (frf["coherence"].between(0, 1)).all()
     # a constant environment: the recursive estimator flags no drift in any experiment
     assert not v.tables["consistency"]["drift_detected"].any()
-    # the figures of the paper's Figs. 10 and 11 are stored
-    assert "fig_frf.png" in v.files and len(v.manifest["figures"]) == 4
-    assert v.files["fig_frf.png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # no figures drawn here: the report draws the paper's Figs. 10 and 11 from these tables and
+    # the acquisitions' samples (tests/pipelines/stages/test_run.py checks them in the report)
+    assert not [name for name in v.files if name.startswith("fig_")]
+    assert fam["acquisitions"] and len(fam["members"]) == len(models)
 
 
 def test_import_external_record_prefers_delay_for_the_dryer(tmp_path):
