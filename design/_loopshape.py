@@ -41,6 +41,7 @@ from workbench.design.loopshape_structure import (
     controller_structure,
     controller_tf,
     decode,
+    encode,
 )
 from workbench.design.spec import Spec
 
@@ -100,7 +101,8 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
               de_options: dict[str, Any] | None = None, verify: bool = True,
               min_decay_rate_1_s: float | None = None,
               fast_options: dict[str, Any] | None = None,
-              progress: Callable[[str, float], None] | None = None) -> LoopshapeResult:
+              progress: Callable[[str, float], None] | None = None,
+              start: ShapeParams | None = None) -> LoopshapeResult:
     """Find the least-cost controller of ``structure`` meeting every bound; verify it with
     :func:`check` (prefilter-free form of tracking) and repeat with added frequencies if needed.
 
@@ -165,6 +167,8 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
     rounds = 0
     for rounds in range(1, max_rounds + 1):
         prob = LoopProblem(bnd, family, spec.ts_s, st, margin_db, min_decay_rate_1_s)
+        if x_best is None and start is not None:
+            x_best = np.clip(encode(st, start), prob.lo, prob.hi)
         t_s = time.perf_counter()
         step = f"round {rounds}: search"
         tell(step, 0.0)

@@ -72,6 +72,26 @@ def decode(structure: ControllerStructure, x: np.ndarray) -> ShapeParams:
     return ShapeParams(rz, cz, rp, cp)
 
 
+def encode(structure: ControllerStructure, sp: ShapeParams) -> np.ndarray:
+    """The shape vector of ``sp`` (the inverse of :func:`decode`); its counts must be the structure's."""
+    counts = (len(sp.real_zeros), len(sp.complex_zeros), len(sp.real_poles), len(sp.complex_poles))
+    want = (structure.n_real_zeros, structure.n_complex_zeros, structure.n_real_poles, structure.n_complex_poles)
+    if counts != want:
+        raise SpecError("shape", counts, f"the counts of structure {structure.name!r} {want} "
+                        "(real zeros, complex zeros, real poles, complex poles)")
+    if any(not (w > 0 and math.isfinite(w)) for w in (*sp.real_zeros, *sp.real_poles,
+                                                      *(w for w, _ in sp.complex_zeros),
+                                                      *(w for w, _ in sp.complex_poles))):
+        raise SpecError("shape", sp, "zeros and poles at finite frequencies > 0 rad/s")
+    x: list[float] = [math.log10(w) for w in sp.real_zeros]
+    for wn, zeta in sp.complex_zeros:
+        x += [math.log10(wn), float(zeta)]
+    x += [math.log10(w) for w in sp.real_poles]
+    for wn, zeta in sp.complex_poles:
+        x += [math.log10(wn), float(zeta)]
+    return np.array(x, dtype=float)
+
+
 def shape_polys(structure: ControllerStructure, sp: ShapeParams) -> tuple[np.ndarray, np.ndarray]:
     """Numerator and denominator (k = 1) with unit-DC-gain factors."""
     num = np.array([1.0])

@@ -309,8 +309,11 @@ def _compute_by_hand(store: Store, family_ref: str, spec_ref: str, G, F, structu
     grid = CheckGrid.of(family, spec)
     report = check(family, G, F, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
-    return _artefacts(family, fam_info, spec, tpl, bnd, G, F, report, grid, timings, feedback_cost=None,
-                      structure_params=structure_params, structure="hand", extra={"made_by": "studio"})
+    art = _artefacts(family, fam_info, spec, tpl, bnd, G, F, report, grid, timings, feedback_cost=None,
+                     structure_params=structure_params, structure="hand", extra={"made_by": "studio"})
+    # a hand-made design carries its check's result in the catalog (`workbench ls --json`, the studio)
+    art.reason = art.label or "check passed"
+    return art
 
 
 def controller_tfs(d: dict):

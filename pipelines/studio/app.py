@@ -24,6 +24,7 @@ from pydantic import BaseModel, Field
 
 from workbench.pipelines.errors import PipelineError
 from workbench.pipelines.io.strict_json import plain
+from workbench.pipelines.studio.jobs import JobBusyError, Jobs, auto_shape
 from workbench.pipelines.studio.problem import (
     ElementError,
     ProblemCache,
@@ -44,10 +45,11 @@ STATIC_FILES = {"studio.js": "text/javascript", "studio.css": "text/css"}
 class Element(BaseModel):
     """One factor of a controller in Bode form (see :mod:`workbench.pipelines.studio.problem`)."""
 
-    kind: Literal["gain", "integrator", "real_zero", "real_pole", "complex_zero", "complex_pole"]
+    kind: Literal["gain", "integrator", "real_zero", "real_pole", "complex_zero", "complex_pole", "lead", "lag"]
     k: float | None = Field(None, description="gain (duty per N for G)")
     n: int | None = Field(None, description="integrator order (negative: differentiators)")
-    w: float | None = Field(None, description="real zero/pole corner, rad/s")
+    w: float | None = Field(None, description="real zero/pole corner, or a lead/lag block's centre, rad/s")
+    phi_deg: float | None = Field(None, description="a lead/lag block's largest phase, deg (0, 85]")
     wn: float | None = Field(None, description="complex pair natural frequency, rad/s")
     zeta: float | None = Field(None, description="complex pair damping ratio")
 
@@ -78,6 +80,23 @@ class ReadoutRequest(ProblemRef):
 class SaveRequest(ProblemRef):
     G: TransferFunction
     F: TransferFunction | None = None
+
+
+class ResponsesRequest(ProblemRef):
+    G: TransferFunction
+    F: TransferFunction | None = None
+    n_omega: int = Field(600, ge=50, le=5000)
+
+
+class ShapeRequest(ProblemRef):
+    G: TransferFunction
+    budget: Literal["quick", "full"] = Field("full", description="'full': the design stage's search; "
+                                             "'quick': a reduced one that finishes in seconds")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+
+
+#: decoded recording channels kept by the server (version, recording, topic)
+CHANNEL_CACHE = 8
 
 
 def _polys(tf: TransferFunction) -> tuple[np.ndarray, np.ndarray]:
@@ -124,6 +143,75 @@ def plotly_js() -> Path:
     return path
 
 
+def decimate(t: np.ndarray, cols: dict[str, np.ndarray], t0_s: float | None, t1_s: float | None,
+             max_points: int) -> dict[str, Any]:
+    """The samples between ``t0_s`` and ``t1_s``, at most ``max_points`` per field: all of them when
+    they fit, else the minimum and the maximum of each of max_points/2 equal time buckets (in time
+    order), so that no peak is lost."""
+    lo = 0 if t0_s is None else int(np.searchsorted(t, t0_s, side="left"))
+    hi = len(t) if t1_s is None else int(np.searchsorted(t, t1_s, side="right"))
+    t_in = t[lo:hi]
+    n = len(t_in)
+    out: dict[str, Any] = {"n_in_range": n, "decimated": n > max_points, "fields": {}}
+    if n <= max_points:
+        for name, y in cols.items():
+            out["fields"][name] = {"t_s": t_in.tolist(), "y": y[lo:hi].tolist()}
+        return out
+    n_b = max_points // 2
+    edges = np.searchsorted(t_in, np.linspace(t_in[0], t_in[-1], n_b + 1)[1:-1])
+    starts = np.unique(np.r_[0, edges])
+    starts = starts[starts < n]
+    for name, y in cols.items():
+        y_in = y[lo:hi]
+        finite = np.where(np.isfinite(y_in), y_in, np.nan)
+        idx: list[int] = []
+        for a, b in zip(starts, np.r_[starts[1:], n], strict=True):
+            seg = finite[a:b]
+            if np.all(np.isnan(seg)):
+                idx.append(int(a))
+                continue
+            i_min, i_max = int(np.nanargmin(seg)) + a, int(np.nanargmax(seg)) + a
+            idx += sorted({i_min, i_max})
+        out["fields"][name] = {"t_s": t_in[idx].tolist(), "y": y_in[idx].tolist()}
+    return out
+
+
+def compare_side(store, v) -> dict[str, Any]:
+    """One side of a comparison: a design's check, cost, controller and nominal loop on the Nichols
+    chart, or a validation's summary rows."""
+    side: dict[str, Any] = {"id": v.id, "label": v.info.get("reason") or "", "params": v.info["params"]}
+    if v.stage == "validate":
+        side["summary"] = v.json["summary"] if "summary" in v.json else []
+        side["design"] = v.manifest.get("design")
+        return side
+    from workbench.pipelines.stages.design import controller_tfs, load_family
+
+    ctrl = v.json["controller"]
+    G, F = controller_tfs(ctrl)
+    side.update(check=v.json["check"] if "check" in v.json else None, cost=v.manifest.get("cost", {}).get("designed"),
+                passed=v.manifest.get("passed"), structure=v.manifest.get("structure"),
+                G={"num": ctrl["G"]["continuous"]["num"], "den": ctrl["G"]["continuous"]["den"]})
+    family_ref = v.info["params"].get("family", "paper")
+    try:
+        fam, _info, _ = load_family(store, family_ref)
+    except PipelineError:
+        return side
+    lo_w, hi_w = fam.response_range_rad_s()
+    spec = v.json["spec"] if "spec" in v.json else {}
+    w_design = np.asarray(spec.get("omegas_rad_s") or [1.0, 100.0], dtype=float)
+    w = np.geomspace(max(w_design.min() / 10, lo_w), min(w_design.max() * 10, hi_w), 300)
+    from workbench.design.family import continuous_phase_rad
+
+    num, den = (np.asarray(c, dtype=float) for c in (G.num[0][0], G.den[0][0]))
+    loop = np.polyval(num, 1j * w) / np.polyval(den, 1j * w) * fam.nominal_response(w)
+    phase = np.degrees(fam.nominal_phase_rad(w) + continuous_phase_rad(num, den, w))
+    phase -= 360.0 * np.ceil(phase[0] / 360.0)  # the first point in (-360, 0]
+    with np.errstate(divide="ignore"):
+        side["L0"] = {"omega_rad_s": w.tolist(), "phase_deg": phase.tolist(),
+                      "mag_db": (20 * np.log10(np.abs(loop))).tolist()}
+    return side
+
+
 def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     """The studio on the store at ``store_root`` (created when missing), guarded by ``token``
     (a fresh ``secrets.token_urlsafe`` when None; ``app.state.token``)."""
@@ -136,6 +224,7 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     app.state.token = token
     app.state.store_root = Path(store_root)
     problems = ProblemCache()
+    channels: dict[tuple[str, str, str], tuple[Any, dict[str, str]]] = {}
     store_lock = threading.Lock()  # one request at a time works on the store (and on numba's kernels)
     Store(store_root, create=True, stage_prefixes=STAGE_PREFIXES).close()
     # FastAPI runs plain ``def`` endpoints in a thread pool; an SQLite connection stays in its thread
@@ -150,6 +239,8 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
         from workbench.design import DesignError, SpecError
 
         return (PipelineError, StoreError, DesignError, SpecError, ValueError, KeyError)
+
+    jobs = Jobs(domain_errors)
 
     @app.middleware("http")
     async def require_token(request: Request, call_next):
@@ -167,8 +258,8 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
             with store_lock:
                 return fn(*args, **kwargs)
         except domain_errors() as exc:
-            raise HTTPException(status_code=404 if "unknown" in type(exc).__name__.lower() else 400,
-                                detail=str(exc)) from None
+            code = 404 if "unknown" in type(exc).__name__.lower() else 409 if isinstance(exc, JobBusyError) else 400
+            raise HTTPException(status_code=code, detail=str(exc)) from None
 
     # -- pages -------------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)
@@ -236,13 +327,111 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
             raise PipelineError(f"{info['id']} has no artefact {name!r}")
         return guarded(work)
 
-    @app.get("/api/versions/{ref}/reports", summary="The report versions made of this version")
+    @app.get("/api/versions/{ref}/reports", summary="The report versions that cover this version (its descendants)")
     def reports(ref: str) -> JSONResponse:
         def work():
             info = st().show(ref)
             if info["stage"] == "report":
                 return [info["id"]]
-            return [u for u in info["used_by"] if st().show(u)["stage"] == "report"]
+            seen, frontier, found = {info["id"]}, list(info["used_by"]), []
+            while frontier:  # every descendant, breadth first
+                nxt = []
+                for u in frontier:
+                    if u in seen:
+                        continue
+                    seen.add(u)
+                    child = st().show(u)
+                    if child["stage"] == "report":
+                        found.append(u)
+                    nxt += child["used_by"]
+                frontier = nxt
+            return sorted(found)
+        return _json(guarded(work))
+
+    @app.get("/api/versions/{ref}/lineage", summary="The lineage graph of a version: its ancestors and descendants")
+    def lineage(ref: str) -> JSONResponse:
+        def work():
+            store = st()
+            vid = store.resolve(ref)
+            nodes: dict[str, dict[str, Any]] = {}
+            edges: list[list[str]] = []
+            for row in store.lineage(vid).to_dict(orient="records"):
+                nodes[row["id"]] = {"id": row["id"], "stage": row["stage"], "status": row["status"],
+                                    "depth": int(row["depth"])}
+                edges += [[parent, row["id"]] for parent in row["inputs"]]
+            frontier, depth = [vid], 0
+            while frontier:  # the descendants, breadth first (negative depth)
+                depth -= 1
+                nxt = []
+                for node in frontier:
+                    for child in store.show(node)["used_by"]:
+                        if [node, child] not in edges:
+                            edges.append([node, child])
+                        if child not in nodes:
+                            info = store.show(child)
+                            nodes[child] = {"id": child, "stage": info["stage"], "status": info["status"],
+                                            "depth": depth}
+                            nxt.append(child)
+                frontier = nxt
+            for n in nodes.values():
+                n["label"] = store.show(n["id"]).get("reason") or ""
+            return {"id": vid, "nodes": list(nodes.values()), "edges": edges}
+        return _json(guarded(work))
+
+    @app.get("/api/versions/{ref}/recordings", summary="A version's MCAP recordings: channels, fields, units, counts")
+    def recordings(ref: str) -> JSONResponse:
+        def work():
+            v = st().load(ref)
+            out = []
+            for name in sorted(v.recordings):
+                rec = v.recordings[name]
+                chans = []
+                for topic in rec:
+                    props = (rec.schemas.get(topic) or {}).get("properties") or {}
+                    chans.append({"topic": topic, "n_messages": int(rec.message_counts.get(topic, 0)),
+                                  "fields": [k for k in props if k != "timestamp"] or sorted(rec.units.get(topic, {})),
+                                  "units": rec.units.get(topic, {})})
+                out.append({"name": name, "start_ns": int(rec.start_ns), "channels": chans})
+            return {"version": v.id, "recordings": out}
+        return _json(guarded(work))
+
+    @app.get("/api/versions/{ref}/channel", summary="One recording channel against time, decimated (min/max per "
+             "bucket) to at most max_points per field between t0_s and t1_s (s from the recording's start)")
+    def channel(ref: str, recording: str = Query(..., max_length=200), topic: str = Query(..., max_length=300),
+                t0_s: float | None = Query(None, allow_inf_nan=False),
+                t1_s: float | None = Query(None, allow_inf_nan=False),
+                max_points: int = Query(2000, ge=10, le=100_000)) -> JSONResponse:
+        def work():
+            v = st().load(ref, verify=False)
+            key = (v.id, recording, topic)
+            if key not in channels:
+                if recording not in v.recordings:
+                    raise PipelineError(f"{v.id} has no recording {recording!r}; recordings: "
+                                        f"{', '.join(sorted(v.recordings)) or 'none'}")
+                rec = v.recordings[recording]
+                if topic not in rec:
+                    raise PipelineError(f"{v.id}/{recording} has no channel {topic!r}")
+                df = rec[topic]  # one channel decoded (the recording reads it lazily)
+                t = (df["t_ns"].to_numpy(np.int64) - int(rec.start_ns)) / 1e9
+                cols = {c: df[c].to_numpy(float) for c in df.columns
+                        if c != "t_ns" and df[c].dtype.kind in "fiub"}
+                if len(channels) >= CHANNEL_CACHE:
+                    channels.pop(next(iter(channels)))
+                channels[key] = ((t, cols), dict(rec.units.get(topic, {})))
+            (t, cols), units = channels[key]
+            return {"version": v.id, "recording": recording, "topic": topic, "units": units, "n_total": len(t),
+                    "t_range_s": [float(t[0]), float(t[-1])] if len(t) else None,
+                    **decimate(t, cols, t0_s, t1_s, max_points)}
+        return _json(guarded(work))
+
+    @app.get("/api/compare", summary="Two designs (checks, controllers, nominal loops) or two validations "
+             "(summaries) side by side")
+    def compare(a: str = Query(..., max_length=200), b: str = Query(..., max_length=200)) -> JSONResponse:
+        def work():
+            va, vb = st().load(a, verify=False), st().load(b, verify=False)
+            if va.stage != vb.stage or va.stage not in ("design", "validate"):
+                raise PipelineError(f"compare takes two designs or two validations, not {va.stage} and {vb.stage}")
+            return {"stage": va.stage, "a": compare_side(st(), va), "b": compare_side(st(), vb)}
         return _json(guarded(work))
 
     # -- the design problem ------------------------------------------------------------------
@@ -307,6 +496,36 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
             rms, hf = FeedbackCost(p.family, p.spec.ts_s)(num, den)
             return {"noise_rms_gain_duty_per_n": rms, "hf_gain_duty_per_n": hf}
         return _json(guarded(work))
+
+    @app.post("/api/responses", summary="Closed-loop bands over the family from the dense check: |T| and |F T| "
+              "against Tl/Tu, the step responses of F T against the step envelope, and the check itself")
+    def responses(req: ResponsesRequest) -> JSONResponse:
+        from workbench.pipelines.stages.design import check_controllers
+
+        def work():
+            G = _tf(req.G)
+            F = None if req.F is None else _tf(req.F)
+            report = check_controllers(st(), family=req.family, G=G, F=F, spec=req.spec, n_omega=req.n_omega)
+            return {"check": report.to_dict(), "curves": {k: np.asarray(v).tolist() for k, v in report.curves.items()}}
+        return _json(guarded(work))
+
+    @app.post("/api/shape", summary="Start the loop-shaping search from this G (a background job)")
+    def shape(req: ShapeRequest) -> JSONResponse:
+        p = problem_of(req.family, req.spec)
+
+        def work():
+            elements = _elements(req.G)
+            return jobs.start("shape", lambda progress: auto_shape(p, elements, req.budget, req.seed, progress))
+        job = guarded(work)
+        return _json(job.to_dict(), status_code=202)
+
+    @app.get("/api/jobs/{job_id}", summary="A background job: state, step, fraction done, result")
+    def job_state(job_id: str) -> JSONResponse:
+        return _json(guarded(lambda: jobs.get(job_id).to_dict()))
+
+    @app.delete("/api/jobs/{job_id}", summary="Cancel a background job")
+    def job_cancel(job_id: str) -> JSONResponse:
+        return _json(guarded(lambda: jobs.cancel(job_id).to_dict()))
 
     @app.post("/api/designs", summary="Save G and F as a new design version (checked like the design stage)")
     def save(req: SaveRequest) -> JSONResponse:

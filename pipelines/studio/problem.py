@@ -10,7 +10,12 @@ the design frequencies and on a dense grid.
 
 A controller ``G`` is a list of elements in Bode form, each equal to 1 at s = 0 except the gain:
 ``gain`` (k), ``integrator`` (1/s^n), ``real_zero`` (s/w + 1), ``real_pole`` (1/(s/w + 1)),
-``complex_zero`` (s^2/wn^2 + 2 zeta s/wn + 1) and ``complex_pole`` (its inverse).
+``complex_zero`` (s^2/wn^2 + 2 zeta s/wn + 1), ``complex_pole`` (its inverse), and the
+``lead`` and ``lag`` blocks by the frequency ``w`` of their largest phase and that phase
+``phi_deg`` (0 < phi < 90): with a = (1 + sin phi) / (1 - sin phi), the lead is
+(s/wz + 1) / (s/wp + 1) with wz = w / sqrt(a), wp = w sqrt(a) (+phi at w, +20 log10 a dB at high
+frequency) and the lag its inverse (-phi at w). :func:`shape_start` turns a list of elements
+into the loop-shaping search's structure and shape (lead and lag as their zero and pole).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from workbench.pipelines.errors import PipelineError
 if TYPE_CHECKING:
     from workbench.datasets import Store
 
-ELEMENT_KINDS = ("gain", "integrator", "real_zero", "real_pole", "complex_zero", "complex_pole")
+ELEMENT_KINDS = ("gain", "integrator", "real_zero", "real_pole", "complex_zero", "complex_pole", "lead", "lag")
 
 #: the Nichols chart's magnitude range; open forbidden intervals are closed at its edges
 CHART_DB = (-120.0, 120.0)
@@ -68,6 +73,14 @@ def check_element(e: dict[str, Any]) -> dict[str, Any]:
         if abs(w) > 1e8 or abs(w) < 1e-8:
             raise ElementError(f"{kind} w: {w!r} rad/s is outside 1e-8 .. 1e8")
         return {"kind": kind, "w": w}
+    if kind in ("lead", "lag"):
+        w = _finite(e.get("w"), f"{kind} w", positive=True)
+        if w > 1e8 or w < 1e-8:
+            raise ElementError(f"{kind} w: {w!r} rad/s is outside 1e-8 .. 1e8")
+        phi = _finite(e.get("phi_deg"), f"{kind} phi_deg")
+        if not 0.0 < phi <= 85.0:
+            raise ElementError(f"{kind} phi_deg: {phi!r} must be in (0, 85] degrees")
+        return {"kind": kind, "w": w, "phi_deg": phi}
     wn = _finite(e.get("wn"), f"{kind} wn", positive=True)
     if wn > 1e8 or wn < 1e-8:
         raise ElementError(f"{kind} wn: {wn!r} rad/s is outside 1e-8 .. 1e8")
@@ -95,11 +108,62 @@ def polys_from_elements(elements: list[dict[str, Any]]) -> tuple[np.ndarray, np.
         elif kind in ("real_zero", "real_pole"):
             f = np.array([1.0 / e["w"], 1.0])
             num, den = (np.polymul(num, f), den) if kind == "real_zero" else (num, np.polymul(den, f))
+        elif kind in ("lead", "lag"):
+            wz, wp = lead_corners(e["w"], e["phi_deg"])
+            z, p = np.array([1.0 / wz, 1.0]), np.array([1.0 / wp, 1.0])
+            if kind == "lag":
+                z, p = p, z
+            num, den = np.polymul(num, z), np.polymul(den, p)
         else:
             wn, zeta = e["wn"], e["zeta"]
             f = np.array([1.0 / wn**2, 2.0 * zeta / wn, 1.0])
             num, den = (np.polymul(num, f), den) if kind == "complex_zero" else (num, np.polymul(den, f))
     return num, den
+
+
+def lead_corners(w: float, phi_deg: float) -> tuple[float, float]:
+    """(zero, pole) corners in rad/s of the lead block with largest phase ``phi_deg`` at ``w``."""
+    sin = math.sin(math.radians(phi_deg))
+    a = (1.0 + sin) / (1.0 - sin)
+    return w / math.sqrt(a), w * math.sqrt(a)
+
+
+def shape_start(elements: list[dict[str, Any]]):
+    """(structure, shape) of the loop-shaping search for the controller ``elements`` (the gain is
+    the search's own unknown): integrators, real zeros and poles (lead and lag blocks as their
+    zero and pole), complex pairs. Differentiators and negative corners have no structure."""
+    from workbench.design.loopshape_structure import ControllerStructure, ShapeParams
+
+    n_int = 0
+    rz: list[float] = []
+    rp: list[float] = []
+    cz: list[tuple[float, float]] = []
+    cp: list[tuple[float, float]] = []
+    for raw in elements:
+        e = check_element(raw)
+        kind = e["kind"]
+        if kind == "integrator":
+            n_int += e["n"]
+        elif kind == "real_zero":
+            rz.append(e["w"])
+        elif kind == "real_pole":
+            rp.append(e["w"])
+        elif kind in ("lead", "lag"):
+            wz, wp = lead_corners(e["w"], e["phi_deg"])
+            rz.append(wz if kind == "lead" else wp)
+            rp.append(wp if kind == "lead" else wz)
+        elif kind == "complex_zero":
+            cz.append((e["wn"], e["zeta"]))
+        elif kind == "complex_pole":
+            cp.append((e["wn"], e["zeta"]))
+    if n_int < 0:
+        raise ElementError("the loop-shaping search has no structure with differentiators (integrator n < 0)")
+    if any(w <= 0 for w in (*rz, *rp)):
+        raise ElementError("the loop-shaping search takes zeros and poles in the left half plane (w > 0)")
+    if any(z <= 0 for _, z in (*cz, *cp)):
+        raise ElementError("the loop-shaping search takes complex pairs with zeta > 0")
+    st = ControllerStructure("studio", n_int, len(rz), len(cz), len(rp), len(cp))
+    return st, ShapeParams(tuple(rz), tuple(cz), tuple(rp), tuple(cp))
 
 
 def tf_from_elements(elements: list[dict[str, Any]]):
