@@ -32,6 +32,7 @@ from workbench.pipelines.studio.problem import (
     polys_from_elements,
     problem_payload,
     response_of_elements,
+    shape_start,
 )
 
 log = logging.getLogger(__name__)
@@ -241,6 +242,7 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
         return (PipelineError, StoreError, DesignError, SpecError, ValueError, KeyError)
 
     jobs = Jobs(domain_errors)
+    app.state.jobs = jobs
 
     @app.middleware("http")
     async def require_token(request: Request, call_next):
@@ -412,7 +414,10 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
                 if topic not in rec:
                     raise PipelineError(f"{v.id}/{recording} has no channel {topic!r}")
                 df = rec[topic]  # one channel decoded (the recording reads it lazily)
-                t = (df["t_ns"].to_numpy(np.int64) - int(rec.start_ns)) / 1e9
+                t_ns = df["t_ns"].to_numpy(np.int64)
+                # the recording's start (its session's); a channel logged before it starts at its first sample
+                origin = int(rec.start_ns) if not len(t_ns) or int(rec.start_ns) <= int(t_ns[0]) else int(t_ns[0])
+                t = (t_ns - origin) / 1e9
                 cols = {c: df[c].to_numpy(float) for c in df.columns
                         if c != "t_ns" and df[c].dtype.kind in "fiub"}
                 if len(channels) >= CHANNEL_CACHE:
@@ -515,6 +520,7 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
 
         def work():
             elements = _elements(req.G)
+            shape_start(elements)  # a G the search has no structure for is refused here, not in the job
             return jobs.start("shape", lambda progress: auto_shape(p, elements, req.budget, req.seed, progress))
         job = guarded(work)
         return _json(job.to_dict(), status_code=202)

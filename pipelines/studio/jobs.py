@@ -112,6 +112,10 @@ class Jobs:
             raise UnknownJobError(f"no job {job_id!r}")
         return job
 
+    def cancel_all(self) -> None:
+        for job in list(self._jobs.values()):
+            job.cancel.set()
+
     def cancel(self, job_id: str) -> Job:
         job = self.get(job_id)
         job.cancel.set()

@@ -21,17 +21,25 @@ def _app(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def schema(tmp_path_factory):
+def fuzz_app(tmp_path_factory):
+    return _app(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def schema(fuzz_app):
     from fastapi.testclient import TestClient
 
-    app = _app(tmp_path_factory)
+    app = fuzz_app
     # the paper problem (templates, bounds: seconds) is built once before the fuzz, as a page would
     assert TestClient(app, headers={"X-Workbench-Token": TOKEN}).get("/api/problem").status_code == 200
-    return schemathesis.openapi.from_asgi("/openapi.json?token=" + TOKEN, app)
+    yield schemathesis.openapi.from_asgi("/openapi.json?token=" + TOKEN, app)
+    app.state.jobs.cancel_all()  # a fuzzed shaping search must not outlive the test
 
 
 CHEAP = ("GET /api/versions", "GET /api/versions/{ref}", "GET /api/versions/{ref}/tables/{name}",
-         "GET /api/versions/{ref}/files/{name}", "GET /api/versions/{ref}/reports")
+         "GET /api/versions/{ref}/files/{name}", "GET /api/versions/{ref}/reports",
+         "GET /api/versions/{ref}/lineage", "GET /api/versions/{ref}/recordings", "GET /api/versions/{ref}/channel",
+         "GET /api/compare", "GET /api/jobs/{job_id}", "DELETE /api/jobs/{job_id}")
 
 
 def _run(schema, label: str, n: int) -> None:
@@ -56,3 +64,11 @@ def test_read_endpoints_never_500(schema, label):
 @pytest.mark.parametrize("label", ["POST /api/readouts", "POST /api/cost", "GET /api/problem"])
 def test_problem_endpoints_never_500(schema, label):
     _run(schema, label, 15)
+
+
+@pytest.mark.parametrize("label", ["POST /api/responses", "POST /api/shape"])
+def test_heavy_endpoints_never_500(schema, fuzz_app, label):
+    """The dense check with its step responses, and the shaping search (each valid request starts
+    a job; the others get 409 while it runs): few examples."""
+    _run(schema, label, 5)
+    fuzz_app.state.jobs.cancel_all()
