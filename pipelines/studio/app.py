@@ -236,6 +236,15 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
             local.store = Store(store_root, create=False, stage_prefixes=STAGE_PREFIXES)
         return local.store
 
+    def fresh() -> None:
+        """A new catalog connection for the next request of this thread (a few ms): a connection
+        kept from an earlier request can hold an old snapshot and miss versions that another
+        process (``workbench report``, ``run``) published since."""
+        old = getattr(local, "store", None)
+        local.store = None
+        if old is not None:
+            old.close()
+
     def domain_errors() -> tuple[type[BaseException], ...]:
         from workbench.design import DesignError, SpecError
 
@@ -258,6 +267,7 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     def guarded(fn, *args, **kwargs):
         try:
             with store_lock:
+                fresh()
                 return fn(*args, **kwargs)
         except domain_errors() as exc:
             code = 404 if "unknown" in type(exc).__name__.lower() else 409 if isinstance(exc, JobBusyError) else 400
@@ -442,6 +452,7 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     # -- the design problem ------------------------------------------------------------------
     def problem_of(family: str, spec: str):
         try:
+            fresh()
             return problems.get(st(), family, spec)
         except domain_errors() as exc:
             raise HTTPException(400, detail=str(exc)) from None

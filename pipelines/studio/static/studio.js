@@ -408,7 +408,7 @@ function autoDone(j) {
 async function save() {
   status("saving (the dense check runs on the server)...");
   const r = await api("/api/designs", request());
-  $("check-out").innerHTML = `<p id="saved" data-id="${r.id}">saved <b>${r.id}</b>: ${r.passed ? "check passed" : "check failed: " + r.failed_specs.join(", ")}</p>`;
+  $("save-out").innerHTML = `<p id="saved" data-id="${r.id}">saved <b>${r.id}</b>: ${r.passed ? "check passed" : "check failed: " + r.failed_specs.join(", ")}</p>`;
   status("saved " + r.id);
 }
 

@@ -1,8 +1,10 @@
 """``workbench studio`` as a real subprocess on 127.0.0.1 (real HTTP), and the page in a real
 headless Chromium (Playwright driving the system's /usr/bin/chromium; no browser download):
-the Nichols chart shows the bounds and the loop, dragging the gain and editing a zero change the
-readouts to the server's Python computation for the new G (within 0.01 dB), the store view lists
-the catalog."""
+the Nichols chart shows the bounds and the loop, dragging the gain, editing a zero and dragging
+another in the pole-zero view change the readouts to the server's Python computation for the new G
+(within 0.01 dB); "save" in the page publishes a design version that ``workbench ls`` lists with its
+check result; the store view lists the catalog, draws the lineage and renders the report; the
+automatic shaping runs from the page and its result replaces G."""
 
 from __future__ import annotations
 
@@ -44,6 +46,39 @@ def server(tmp_path_factory):
             proc.wait()
 
 
+def _post(base: str, token: str, path: str, body: dict):
+    req = urllib.request.Request(base + path, method="POST", data=json.dumps(body).encode(),
+                                 headers={"X-Workbench-Token": token, "Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=600) as r:
+        return json.load(r)
+
+
+def _cli(root, *args):
+    res = subprocess.run([sys.executable, "-m", "workbench.pipelines", "--store", str(root), *args],
+                         capture_output=True, text=True, timeout=600, env={**os.environ, "COLUMNS": "250"})
+    assert res.returncode == 0, (args, res.stderr)
+    return res
+
+
+def _readouts_match_python(page, base: str, token: str, g: list[dict]) -> int:
+    """The page's readouts against the server's Python computation for ``g`` (within 0.01 dB);
+    how many margins were compared."""
+    shown = page.evaluate("""() => { const out = {};
+        for (const td of document.querySelectorAll('#readouts td')) out[td.id] = td.dataset.margin;
+        return out; }""")
+    want = _post(base, token, "/api/readouts", {"family": "paper", "spec": "paper", "G": {"elements": g}})["margin_db"]
+    n_compared = 0
+    for spec, values in want.items():
+        for i, v in enumerate(values):
+            got = shown[f"ro-{spec}-{i}"]
+            if v is None:
+                assert got == ""
+            else:
+                assert abs(float(got) - v) < 0.01, (spec, i, got, v)
+                n_compared += 1
+    return n_compared
+
+
 def _get(url: str, headers: dict | None = None):
     return urllib.request.urlopen(urllib.request.Request(url, headers=headers or {}), timeout=60)
 
@@ -71,7 +106,7 @@ def test_a_remote_bind_needs_allow_remote(tmp_path):
 def test_the_shaping_and_store_views_in_chromium(server):
     from playwright.sync_api import sync_playwright
 
-    url, _root, vid = server
+    url, root, vid = server
     base, token = url.split("/?token=")
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -99,39 +134,71 @@ def test_the_shaping_and_store_views_in_chromium(server):
             iz = next(i for i, e in enumerate(g) if e["kind"] == "real_zero")
             page.fill(f"#elements-{iz}-w", "7.5")
             page.press(f"#elements-{iz}-w", "Tab")
-            shown = page.evaluate("""() => { const out = {};
-                for (const td of document.querySelectorAll('#readouts td')) out[td.id] = td.dataset.margin;
-                return out; }""")
-            # the Python computation for the same new G (on the server, from the bounds it holds)
             new_g = [dict(e) for e in g]
             new_g[iz]["w"] = 7.5
             k0 = next(i for i, e in enumerate(new_g) if e["kind"] == "gain")
             new_g[k0]["k"] *= 10 ** (offset_db / 20)
-            req = urllib.request.Request(base + "/api/readouts", method="POST",
-                                         data=json.dumps({"family": "paper", "spec": "paper",
-                                                          "G": {"elements": new_g}}).encode(),
-                                         headers={"X-Workbench-Token": token, "Content-Type": "application/json"})
-            with urllib.request.urlopen(req, timeout=120) as r:
-                want = json.load(r)["margin_db"]
             old = page.evaluate("window.studio.state.G")  # the page changed its G, not a copy
             assert old[iz]["w"] == 7.5
-            n_compared = 0
-            for spec, values in want.items():
-                for i, v in enumerate(values):
-                    got = shown[f"ro-{spec}-{i}"]
-                    if v is None:
-                        assert got == ""
-                    else:
-                        assert abs(float(got) - v) < 0.01, (spec, i, got, v)
-                        n_compared += 1
-            assert n_compared >= 9
+            assert _readouts_match_python(page, base, token, new_g) >= 9
+            # drag another zero sideways in the pole-zero view: its corner moves, the readouts follow
+            jz = next(i for i, e in enumerate(g) if e["kind"] == "real_zero" and i != iz)
+            before = page.evaluate("window.studio.state.G")[jz]["w"]
+            p = page.evaluate(f"window.studio.pzPixel('G', {jz})")
+            page.mouse.move(p["x"], p["y"])
+            page.mouse.down()
+            page.mouse.move(p["x"] + 40, p["y"] + 25, steps=6)
+            page.mouse.up()
+            dragged = page.evaluate("window.studio.effectiveG()")
+            assert dragged[jz]["kind"] == "real_zero" and dragged[jz]["w"] > before * 1.2
+            assert _readouts_match_python(page, base, token, dragged) >= 9
+            # the bands over the family come from the server's dense check of the page's G and F
+            page.wait_for_function("Number(document.body.dataset.bands || 0) > 0", timeout=300_000)
+            names = page.evaluate("document.getElementById('step').data.map(t => t.name)")
+            assert "F T over the family" in names and "Tu" in names
+            # save in the browser: a new design version, listed by `workbench ls` with its check result
+            want_g = page.evaluate("window.studio.effectiveG()")
+            want_f = page.evaluate("window.studio.state.F")
+            page.click("#save")
+            page.wait_for_selector("#saved", timeout=600_000)
+            saved = page.get_attribute("#saved", "data-id")
+            check = _post(base, token, "/api/check", {"family": "paper", "spec": "paper", "G": {"elements": want_g},
+                                                       "F": {"elements": want_f}})
+            failed = [r["spec"] for r in check["rows"] if r["checked"] and not r["passed"]]
+            ls = _cli(root, "ls")
+            assert saved in ls.stdout
+            row = next(r for r in json.loads(_cli(root, "ls", "--json").stdout) if r["id"] == saved)
+            assert row["stage"] == "design" and row["params"]["structure"] == "hand"
+            assert row["reason"] == ("check passed" if check["passed"] else "check failed: " + ", ".join(failed))
+            assert ("check passed" if check["passed"] else "check failed") in page.inner_text("#saved")
+            # a report of it, which the store view then shows
+            rep = json.loads(_cli(root, "report", saved, "--json").stdout)
+            assert rep
             # the store view lists the catalog and opens a version's table with units
             page.goto(base + "/#store")
             page.wait_for_selector("body[data-ready=store]", timeout=60_000)
-            assert page.locator("#catalog tr[data-id]").count() == 1
+            listed = page.eval_on_selector_all("#catalog tr[data-id]", "els => els.map(e => e.dataset.id)")
+            assert listed == [vid, saved, rep["id"]], (listed, _cli(root, "ls").stdout)
             page.click(f"#catalog tr[data-id='{vid}']")
             page.click("button.tbl[data-t=steps]")
             page.wait_for_selector("#table-out table")
             assert "force_n (N)" in page.inner_text("#table-out")
+            # the saved design: its lineage graph and its report, rendered in the page
+            page.click(f"#catalog tr[data-id='{saved}']")
+            page.wait_for_selector(f"#lineage a.node[data-id='{saved}']", state="attached", timeout=60_000)
+            nodes = page.eval_on_selector_all("#lineage a.node", "els => els.map(e => e.dataset.id)")
+            assert saved in nodes and any(n.startswith("report") for n in nodes)
+            frame = page.frame_locator("#report")
+            frame.locator("h1").first.wait_for(timeout=60_000)
+            assert saved in frame.locator("body").inner_text()
+            # shape automatically from here (the quick search), then use what it found
+            page.goto(base + "/#shape")
+            page.wait_for_selector("body[data-ready=shape]", timeout=300_000)
+            page.select_option("#auto-budget", "quick")
+            page.click("#auto")
+            page.wait_for_selector("body[data-job=done]", state="attached", timeout=300_000)
+            page.click("#auto-apply")
+            applied = page.evaluate("window.studio.state.G")
+            assert applied != g and [e["kind"] for e in applied].count("real_zero") == 3
         finally:
             browser.close()
