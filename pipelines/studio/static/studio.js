@@ -151,18 +151,59 @@ function templateTraces() {
     marker: { size: 2, color: COLORS[i % COLORS.length] }, name: `template ${t.omega_rad_s}` }));
 }
 let chartReady = false;
+// the grid, the bounds and the templates, built once per problem and choice: the same arrays each
+// draw, so that Plotly.react recomputes only the loop's traces while dragging
+let staticCache = { key: null, traces: null };
+function staticTraces() {
+  const key = [S.problem.family, S.problem.spec, S.boundSpec, $("show-templates").checked].join("|");
+  if (staticCache.key !== key) staticCache = { key, traces: [...nicholsGrid(), ...boundTraces(), ...templateTraces()] };
+  return staticCache.traces;
+}
+// The Nichols chart is two Plotly figures stacked with the same axes: below, what does not move
+// (the grid, the bounds, the templates: redrawn only when they change), above, transparent, the
+// loop and its markers, the only traces a drag redraws. Zooming the top one zooms both.
+function nicholsLayout(top) {
+  const ranges = S.nicholsRanges || { x: [-360, 0], y: [-60, 60] };
+  return { margin: { l: 50, r: 120, t: 10, b: 40, autoexpand: false },
+    xaxis: { title: { text: "phase (deg)" }, range: ranges.x, dtick: 45, fixedrange: !top, showgrid: !top, zeroline: !top },
+    yaxis: { title: { text: "magnitude (dB)" }, range: ranges.y, fixedrange: !top, showgrid: !top, zeroline: !top },
+    legend: { font: { size: 10 }, x: 1.02, xanchor: "left", y: 1 }, showlegend: !top, dragmode: top ? "zoom" : false,
+    paper_bgcolor: top ? "rgba(0,0,0,0)" : "#fff", plot_bgcolor: top ? "rgba(0,0,0,0)" : "#fff" };
+}
+let drawnStatic = null, sidePending = false;
 function draw() {
   const t0 = performance.now();
-  const layout = { margin: { l: 50, r: 10, t: 10, b: 40 }, xaxis: { title: "phase (deg)", range: [-360, 0], dtick: 45 },
-    yaxis: { title: "magnitude (dB)", range: [-60, 60] }, legend: { font: { size: 10 } }, dragmode: "zoom", uirevision: "keep" };
-  const data = [...nicholsGrid(), ...boundTraces(), ...templateTraces(), ...loopTraces()];
-  Plotly.react("nichols", data, layout, { responsive: false });
-  if (!chartReady) { chartReady = true; installDrag(); installPzDrag(); }
+  const stat = staticTraces();
+  if (drawnStatic !== stat) {  // legend entries of the loop's traces live with the bounds' legend
+    Plotly.react("nichols-bg", [...stat, { x: [null], y: [null], mode: "lines", name: "L0 = G P0", line: { color: "#000", width: 2 } },
+      { x: [null], y: [null], mode: "markers", name: "design ω", marker: { size: 10, color: "#777", line: { color: "#000", width: 1 } } }],
+    nicholsLayout(false), { responsive: false, displayModeBar: false, staticPlot: true });
+    drawnStatic = stat;
+  }
+  Plotly.react("nichols-fg", loopTraces(), nicholsLayout(true), { responsive: false });
+  if (!chartReady) { chartReady = true; installDrag(); installPzDrag(); installZoomSync(); }
   renderReadouts();
-  drawPz();
-  drawBode();
   S.lastDrawMs = performance.now() - t0;
+  if (!sidePending) {  // the pole-zero and Bode views follow at the next frame (one redraw per frame)
+    sidePending = true;
+    requestAnimationFrame(() => { sidePending = false; drawPz(); drawBode(); S.sideDoneAt = performance.now(); });
+  }
   scheduleBands();
+}
+function installZoomSync() {
+  const fg = $("nichols-fg");
+  fg.on("plotly_relayout", (ev) => {
+    if (ev["xaxis.autorange"] || ev["yaxis.autorange"]) {  // a double click: back to the whole chart
+      S.nicholsRanges = null;
+      const d = nicholsLayout(true);
+      Plotly.relayout("nichols-fg", { "xaxis.range": d.xaxis.range, "yaxis.range": d.yaxis.range });
+    } else {
+      const fl = fg._fullLayout;
+      S.nicholsRanges = { x: fl.xaxis.range.slice(), y: fl.yaxis.range.slice() };
+    }
+    const r = S.nicholsRanges || { x: [-360, 0], y: [-60, 60] };
+    Plotly.relayout("nichols-bg", { "xaxis.range": r.x, "yaxis.range": r.y });
+  });
 }
 
 // --- the pole-zero view: corner frequency (log) against damping; markers drag ---
@@ -195,8 +236,8 @@ function drawPz() {
       line: { color: "#999", width: 1 }, marker: { size: 6, symbol: p[4] === "lead" ? ["circle-open", "x"] : ["x", "circle-open"], color: "#999" } });
   }
   const shapes = P.omegas_rad_s.map((w, i) => ({ type: "line", x0: w, x1: w, y0: 0, y1: 1.6, line: { color: COLORS[i % COLORS.length], width: 1, dash: "dot" } }));
-  const layout = { margin: { l: 40, r: 10, t: 6, b: 34 }, xaxis: { type: "log", range: [-2, 4], title: "ω (rad/s)", fixedrange: true },
-    yaxis: { range: [0, 1.6], title: "ζ", fixedrange: true }, dragmode: false, showlegend: true, legend: { x: 1, xanchor: "right", y: 1 },
+  const layout = { margin: { l: 40, r: 10, t: 6, b: 34 }, xaxis: { type: "log", range: [-2, 4], title: { text: "ω (rad/s)" }, fixedrange: true },
+    yaxis: { range: [0, 1.6], title: { text: "ζ" }, fixedrange: true }, dragmode: false, showlegend: true, legend: { x: 1, xanchor: "right", y: 1 },
     shapes, uirevision: "keep" };
   Plotly.react("pz", traces, layout, { displayModeBar: false });
 }
@@ -254,8 +295,8 @@ function drawBode() {
     traces.push({ x: w, y: mag(S.F), name: "|F|", line: { color: "#2ca02c" } },
       { x: w, y: pha(S.F), name: "∠F", yaxis: "y2", line: { color: "#2ca02c", dash: "dot" } });
   }
-  Plotly.react("bode", traces, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { type: "log", title: "ω (rad/s)" },
-    yaxis: { title: "dB", domain: [0.45, 1] }, yaxis2: { title: "deg", domain: [0, 0.4] }, legend: { font: { size: 10 } },
+  Plotly.react("bode", traces, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { type: "log", title: { text: "ω (rad/s)" } },
+    yaxis: { title: { text: "dB" }, domain: [0.45, 1] }, yaxis2: { title: { text: "deg" }, domain: [0, 0.4] }, legend: { font: { size: 10 } },
     uirevision: "keep" }, { displayModeBar: false });
 }
 
@@ -292,14 +333,14 @@ function drawBands(c) {
   const w = c.omega_rad_s, pf = [...band(w, c.t_db_min, c.t_db_max, "|T| over the family", "#1f77b4")];
   if (c.ft_db_min) pf.push(...band(w, c.ft_db_min, c.ft_db_max, "|F T| over the family", "#2ca02c"));
   if (c.tu_db) pf.push({ x: w, y: c.tu_db, name: "|Tu|", line: { color: "#d62728" } }, { x: w, y: c.tl_db, name: "|Tl|", line: { color: "#ff7f0e" } });
-  Plotly.react("prefilter", pf, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { type: "log", title: "ω (rad/s)" },
-    yaxis: { title: "dB", range: [-60, 10] }, legend: { font: { size: 10 } }, uirevision: "keep" }, { displayModeBar: false });
+  Plotly.react("prefilter", pf, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { type: "log", title: { text: "ω (rad/s)" } },
+    yaxis: { title: { text: "dB" }, range: [-60, 10] }, legend: { font: { size: 10 } }, uirevision: "keep" }, { displayModeBar: false });
   const st = [];
   if (c.step_t_s) {
     st.push(...band(c.step_t_s, c.step_y_min, c.step_y_max, "F T over the family", "#2ca02c"),
       { x: c.step_t_s, y: c.step_tu, name: "Tu", line: { color: "#d62728" } }, { x: c.step_t_s, y: c.step_tl, name: "Tl", line: { color: "#ff7f0e" } });
   }
-  Plotly.react("step", st, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { title: "t (s)" }, yaxis: { title: "fraction of the step" },
+  Plotly.react("step", st, { margin: { l: 45, r: 10, t: 6, b: 34 }, xaxis: { title: { text: "t (s)" } }, yaxis: { title: { text: "fraction of the step" } },
     legend: { font: { size: 10 } }, uirevision: "keep",
     annotations: c.step_t_s ? [] : [{ text: "no F (or no tracking spec): no step responses", showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5 }] },
   { displayModeBar: false });
@@ -314,7 +355,7 @@ function installDrag() {  // shift + drag on the chart moves the loop vertically
   }, true);
   window.addEventListener("mousemove", (ev) => {
     if (!start) return;
-    const ya = el._fullLayout.yaxis, dbPerPx = (ya.range[1] - ya.range[0]) / ya._length;
+    const ya = $("nichols-fg")._fullLayout.yaxis, dbPerPx = (ya.range[1] - ya.range[0]) / ya._length;
     setOffset(start.off + (start.y - ev.clientY) * dbPerPx);
   });
   window.addEventListener("mouseup", () => { start = null; });
@@ -513,7 +554,7 @@ async function plotChannel(id, range) {
   const c = await api(`/api/versions/${encodeURIComponent(id)}/channel?` + q.toString());
   const traces = Object.entries(c.fields).map(([f, v]) => ({ x: v.t_s, y: v.y, mode: "lines", name: f + (c.units[f] ? ` (${c.units[f]})` : "") }));
   const el = $("channel");
-  Plotly.react(el, traces, { margin: { l: 50, r: 10, t: 6, b: 34 }, xaxis: { title: "t (s)", range: range || undefined },
+  Plotly.react(el, traces, { margin: { l: 50, r: 10, t: 6, b: 34 }, xaxis: { title: { text: "t (s)" }, range: range || undefined },
     yaxis: { autorange: true }, legend: { font: { size: 10 } } });
   $("rec-info").textContent = `${c.n_in_range} of ${c.n_total} samples in view${c.decimated ? ", decimated (min/max per bucket)" : ""}`;
   el.dataset.points = String(traces.reduce((a, t) => a + t.x.length, 0));
@@ -553,8 +594,8 @@ async function compare() {
   if (r.stage === "design") {
     const traces = [...nicholsGrid()];
     for (const [x, color] of [[r.a, "#1f77b4"], [r.b, "#d62728"]]) if (x.L0) traces.push({ x: x.L0.phase_deg, y: x.L0.mag_db, mode: "lines", name: "L0 of " + x.id.slice(0, 20), line: { color, width: 2 } });
-    Plotly.react("compare-nichols", traces, { margin: { l: 50, r: 10, t: 6, b: 40 }, xaxis: { title: "phase (deg)", range: [-360, 0], dtick: 45 },
-      yaxis: { title: "magnitude (dB)", range: [-60, 60] } });
+    Plotly.react("compare-nichols", traces, { margin: { l: 50, r: 10, t: 6, b: 40 }, xaxis: { title: { text: "phase (deg)" }, range: [-360, 0], dtick: 45 },
+      yaxis: { title: { text: "magnitude (dB)" }, range: [-60, 60] } });
   }
   document.body.dataset.compared = r.stage;
 }

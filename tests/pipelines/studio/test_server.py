@@ -114,7 +114,8 @@ def test_the_shaping_and_store_views_in_chromium(server):
             page = browser.new_page(viewport={"width": 1300, "height": 1000})
             page.goto(url + "#shape")
             page.wait_for_selector("body[data-ready=shape]", timeout=300_000)
-            traces = page.evaluate("document.getElementById('nichols').data.map(t => [t.name, t.fill || ''])")
+            traces = page.evaluate("""[...document.getElementById('nichols-bg').data,
+                ...document.getElementById('nichols-fg').data].map(t => [t.name, t.fill || ''])""")
             names = [n for n, _ in traces]
             assert sum(1 for n, fill in traces if n.startswith("B(") and fill == "toself") == 9
             assert "L0 = G P0" in names and "design ω" in names
