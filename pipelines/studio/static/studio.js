@@ -486,10 +486,10 @@ async function showVersion(id) {
   d.innerHTML = `<h3>${v.id} (${v.stage}, ${v.status})</h3>`;
   if (v.stage === "design") d.innerHTML += `<p><a href="#shape" id="open-shape">open in the shaping view</a></p>`;
   d.innerHTML += '<h4>lineage</h4><div id="lineage"></div><h4>recordings</h4><div id="recordings"></div>';
+  if (reports.length) d.innerHTML += `<h4>report</h4><p><a id="report-link" target="_blank" href="/api/versions/${reports[reports.length - 1]}/files/report.html">open the report</a></p><iframe id="report" src="/api/versions/${reports[reports.length - 1]}/files/report.html"></iframe>`;
   d.innerHTML += "<h4>artefacts</h4><ul>" + v.artefacts.map((a) => `<li><a target="_blank" href="/api/versions/${v.id}/files/${encodeURIComponent(a.name)}">${a.name}</a> (${a.size} B)</li>`).join("") + "</ul>";
   d.innerHTML += "<h4>tables</h4>" + v.tables.map((t) => `<button class="tbl" data-t="${t}">${t}</button>`).join(" ") + '<div id="table-out"></div>';
   d.innerHTML += `<h4>manifest</h4><pre>${escapeHtml(JSON.stringify(v.manifest, null, 1))}</pre>`;
-  if (reports.length) d.innerHTML += `<h4>report</h4><p><a id="report-link" target="_blank" href="/api/versions/${reports[reports.length - 1]}/files/report.html">open the report</a></p><iframe id="report" src="/api/versions/${reports[reports.length - 1]}/files/report.html"></iframe>`;
   if (v.stage === "design" || v.stage === "validate") {
     $("cmp-b").value = $("cmp-a").value && $("cmp-a").value !== v.id ? v.id : $("cmp-b").value;
     if (!$("cmp-a").value) $("cmp-a").value = v.id;
