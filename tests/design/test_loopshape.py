@@ -152,3 +152,24 @@ def test_fast_options_reject_unknown_keys():
     with pytest.raises(SpecError) as exc:
         loopshape(design_bounds(), paper_family(), paper_spec(), method="fast", fast_options={"n_inti": 8})
     assert "n_inti" in str(exc.value) and "n_init" in str(exc.value)
+
+
+def test_a_start_shape_joins_the_search_and_is_never_lost():
+    """``start``: the search begins from a given shape (the studio's "shape automatically from
+    here"): with a tiny sample and no polish, the result is at least as good as the start itself."""
+    from workbench.design.loopshape_structure import encode
+
+    fam, spec = paper_family(), paper_spec()
+    st = CONTROLLER_STRUCTURES["paper"]
+    quick = {"n_init": 256, "n_starts": 1, "maxfev": 100, "n_extra_omega": 0, "max_rounds": 1, "verify": False}
+    start = loopshape(design_bounds(), fam, spec, structure=st, seed=0, **quick).shape  # a feasible shape
+    x0 = encode(st, start)
+    np.testing.assert_allclose(decode(st, x0).real_poles, start.real_poles, rtol=1e-12)
+    prob = LoopProblem(design_bounds(), fam, spec.ts_s, st, 0.3, 3.3)
+    f_start = evaluate(prob, np.clip(x0, prob.lo, prob.hi))[0][0]
+    assert f_start < INFEASIBLE
+    tiny = {**quick, "n_init": 4, "maxfev": 1}
+    res = loopshape(design_bounds(), fam, spec, structure=st, seed=1, start=start, **tiny)
+    assert evaluate(prob, encode(st, res.shape))[0][0] <= f_start
+    with pytest.raises(SpecError):
+        encode(st, ShapeParams(real_zeros=(1.0, 2.0)))
