@@ -134,9 +134,80 @@ function loopTraces() {
     mx.push(P.nominal.design.phase_deg[i] + G.reduce((a, e) => a + elementPhase(e, w), 0));
     my.push(P.nominal.design.mag_db[i] + 20 * Math.log10(Math.hypot(g[0], g[1])));
   });
+  const el = elementMarkers(G);
   return [{ x, y, mode: "lines", name: "L0 = G P0", line: { color: "#000", width: 2 } },
+    { x: el.map((m) => m.x), y: el.map((m) => m.y), mode: "markers", name: "G's elements", hoverinfo: "text",
+      text: el.map((m) => `${m.e.kind} at ${m.w.toPrecision(4)} rad/s: drag along the loop`),
+      marker: { size: 11, symbol: el.map((m) => PZ_SYMBOL[m.e.kind]), color: "#333", line: { color: "#333", width: 2 } } },
     { x: mx, y: my, mode: "markers", name: "design ω", text: P.omegas_rad_s.map((w) => `ω = ${w} rad/s`),
       marker: { size: 10, color: P.omegas_rad_s.map((_, i) => COLORS[i % COLORS.length]), line: { color: "#000", width: 1 } } }];
+}
+// the loop at any frequency: P0 interpolated in log frequency on its dense grid, times G
+function loopAt(G, w) {
+  const d = S.problem.nominal.dense, ws = d.omega_rad_s, n = ws.length;
+  const lw = Math.log(Math.min(Math.max(w, ws[0]), ws[n - 1]));
+  let i = 0;
+  while (i < n - 2 && Math.log(ws[i + 1]) < lw) i++;
+  const f = (lw - Math.log(ws[i])) / (Math.log(ws[i + 1]) - Math.log(ws[i]));
+  const g = responseOf(G, w);
+  return [d.phase_deg[i] + f * (d.phase_deg[i + 1] - d.phase_deg[i]) + G.reduce((a, e) => a + elementPhase(e, w), 0),
+    d.mag_db[i] + f * (d.mag_db[i + 1] - d.mag_db[i]) + 20 * Math.log10(Math.hypot(g[0], g[1]))];
+}
+function cornerOf(e) {
+  if (e.kind === "real_zero" || e.kind === "real_pole") return Math.abs(e.w);
+  if (e.kind === "complex_zero" || e.kind === "complex_pole") return e.wn;
+  if (e.kind === "lead" || e.kind === "lag") return e.w;
+  return null;
+}
+// a marker on the loop at each element's corner frequency (G's index i of S.G)
+function elementMarkers(G) {
+  const out = [];
+  S.G.forEach((e, i) => {
+    const w = cornerOf(e);
+    if (w === null) return;
+    const [x, y] = loopAt(G, w);
+    out.push({ i, e, w, x, y });
+  });
+  return out;
+}
+function nicholsPixel(x, y) {
+  const fg = $("nichols-fg"), fl = fg._fullLayout, r = fg.getBoundingClientRect();
+  return { x: r.left + fl.xaxis._offset + fl.xaxis.l2p(x), y: r.top + fl.yaxis._offset + fl.yaxis.l2p(y) };
+}
+function elementPixel(i) {  // page coordinates of G's element i on the Nichols chart (tests, the drag)
+  const m = elementMarkers(effectiveG()).find((q) => q.i === i);
+  return nicholsPixel(m.x, m.y);
+}
+function installElementDrag() {  // drag an element's marker along the loop: its corner goes there
+  const el = $("nichols");
+  let drag = null;
+  el.addEventListener("mousedown", (ev) => {
+    if (ev.shiftKey) return;
+    let best = null, bestD = 10;
+    for (const m of elementMarkers(effectiveG())) {
+      const p = nicholsPixel(m.x, m.y), d = Math.hypot(p.x - ev.clientX, p.y - ev.clientY);
+      if (d < bestD) { best = m; bestD = d; }
+    }
+    if (!best) return;
+    ev.preventDefault(); ev.stopPropagation();
+    pushUndo();
+    drag = best.i;
+  }, true);
+  window.addEventListener("mousemove", (ev) => {
+    if (drag === null) return;
+    const G = effectiveG(), ws = S.problem.nominal.dense.omega_rad_s;
+    let bestW = null, bestD = Infinity;
+    for (const w of ws) {
+      const [x, y] = loopAt(G, w), p = nicholsPixel(x, y), d = Math.hypot(p.x - ev.clientX, p.y - ev.clientY);
+      if (d < bestD) { bestD = d; bestW = w; }
+    }
+    const e = S.G[drag], wr = Math.round(bestW * 1e4) / 1e4;
+    if (e.kind === "real_zero" || e.kind === "real_pole") e.w = e.w < 0 ? -wr : wr;
+    else if (e.kind === "complex_zero" || e.kind === "complex_pole") e.wn = wr;
+    else e.w = wr;
+    syncInputs(); draw();
+  });
+  window.addEventListener("mouseup", () => { drag = null; });
 }
 function boundTraces() {
   const P = S.problem, spec = S.boundSpec;
@@ -181,7 +252,7 @@ function draw() {
     drawnStatic = stat;
   }
   Plotly.react("nichols-fg", loopTraces(), nicholsLayout(true), { responsive: false });
-  if (!chartReady) { chartReady = true; installDrag(); installPzDrag(); installZoomSync(); }
+  if (!chartReady) { chartReady = true; installDrag(); installElementDrag(); installPzDrag(); installZoomSync(); }
   renderReadouts();
   S.lastDrawMs = performance.now() - t0;
   if (!sidePending) {  // the pole-zero and Bode views follow at the next frame (one redraw per frame)
@@ -630,5 +701,5 @@ $("check").addEventListener("click", () => denseCheck().catch((e) => status(e.me
 $("save").addEventListener("click", () => save().catch((e) => status(e.message)));
 $("refresh").addEventListener("click", () => listCatalog().catch((e) => status(e.message)));
 window.addEventListener("hashchange", onHash);
-window.studio = { state: S, readouts, effectiveG, setOffset, draw, pzPixel, fetchBands };
+window.studio = { state: S, readouts, effectiveG, setOffset, draw, pzPixel, elementPixel, fetchBands };
 onHash();

@@ -1,7 +1,7 @@
 """``workbench studio`` as a real subprocess on 127.0.0.1 (real HTTP), and the page in a real
 headless Chromium (Playwright driving the system's /usr/bin/chromium; no browser download):
-the Nichols chart shows the bounds and the loop, dragging the gain, editing a zero and dragging
-another in the pole-zero view change the readouts to the server's Python computation for the new G
+the Nichols chart shows the bounds and the loop, dragging the gain, editing a zero, dragging
+another in the pole-zero view and a pole's marker along the loop change the readouts to the server's Python computation for the new G
 (within 0.01 dB); "save" in the page publishes a design version that ``workbench ls`` lists with its
 check result; the store view lists the catalog, draws the lineage and renders the report; the
 automatic shaping runs from the page and its result replaces G."""
@@ -152,6 +152,18 @@ def test_the_shaping_and_store_views_in_chromium(server):
             page.mouse.up()
             dragged = page.evaluate("window.studio.effectiveG()")
             assert dragged[jz]["kind"] == "real_zero" and dragged[jz]["w"] > before * 1.2
+            assert _readouts_match_python(page, base, token, dragged) >= 9
+            # drag a pole's marker along the loop on the Nichols chart: its corner goes where the loop is
+            ip = next(i for i, e in enumerate(g) if e["kind"] == "real_pole")
+            before = page.evaluate("window.studio.state.G")[ip]["w"]
+            p = page.evaluate(f"window.studio.elementPixel({ip})")
+            page.mouse.move(p["x"], p["y"])
+            page.mouse.down()
+            page.mouse.move(p["x"] + 5, p["y"] + 40, steps=6)
+            page.mouse.up()
+            dragged = page.evaluate("window.studio.effectiveG()")
+            assert dragged[ip]["kind"] == "real_pole" and dragged[ip]["w"] > before * 1.05
+            assert page.evaluate("window.studio.state.offsetDb") == offset_db  # not a gain drag, not a zoom
             assert _readouts_match_python(page, base, token, dragged) >= 9
             # the bands over the family come from the server's dense check of the page's G and F
             page.wait_for_function("Number(document.body.dataset.bands || 0) > 0", timeout=300_000)
