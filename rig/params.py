@@ -187,12 +187,13 @@ class RigParams:
         """Whether ``dt_s`` keeps RK4 stable on the stiction mode (rate x dt_s <= 2.78)."""
         return self.stiction_rate_1_s * self.dt_s <= RK4_STABILITY_BOUND
 
-    def with_stable_step(self, margin: float = 0.8) -> RigParams:
+    def with_stable_step(self, margin: float = 0.5) -> RigParams:
         """These parameters, with ``dt_s`` shortened to ``ts_s / n`` (the smallest integer n with
         rate x dt_s <= ``margin`` x 2.78) when the stiction mode would make RK4 unstable at the
         given ``dt_s``; the same object when it is stable. The physics is unchanged: only the
         integration step. Monte-Carlo sweeps draw light, high-friction rigs for which the
-        default step of Ts/50 is unstable."""
+        default step of Ts/50 is unstable. The default margin gives such a rig about the
+        accuracy the default rig has at its own step (rate x dt_s = 1.6 there)."""
         if self.rk4_stable:
             return self
         n = math.ceil(self.ts_s * self.stiction_rate_1_s / (margin * RK4_STABILITY_BOUND))

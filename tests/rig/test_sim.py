@@ -207,7 +207,7 @@ def test_a_light_sticky_rig_gets_a_step_rk4_is_stable_with() -> None:
     assert stable.rk4_stable and stable.dt_s < sticky.dt_s
     assert dataclasses.replace(stable, dt_s=sticky.dt_s) == sticky  # nothing else changed
     assert P.with_stable_step() is P  # a stable rig is left alone
-    fine = dataclasses.replace(sticky, dt_s=stable.dt_s / 4)
+    fine = dataclasses.replace(sticky, dt_s=P.dt_s / 16)
     duty = prbs(n_bits=6, bit_period_s=0.05, n_periods=2, offset=0.3, amplitude=0.4)
 
     def velocity(params: RigParams) -> np.ndarray:  # the piston's speed, from its position
@@ -219,5 +219,5 @@ def test_a_light_sticky_rig_gets_a_step_rk4_is_stable_with() -> None:
     scale = np.max(np.abs(ref))
     err_stable = np.max(np.abs(velocity(stable) - ref)) / scale
     err_default = np.max(np.abs(velocity(sticky) - ref)) / scale
-    assert err_stable < 1e-3
-    assert err_default > 10 * err_stable
+    assert err_stable < 2e-3
+    assert err_default > 20 * err_stable

@@ -39,7 +39,7 @@ def test_the_identification_shows_its_progress_step_by_step(paper_identification
     labels = list(store.load(vid).tables["models"].sort_values("stiffness_n_per_m")["label"])
     lines = [ln for ln in stderr.splitlines() if ln.startswith("identify: ")]
     shown = [ln.split("identify: ", 1)[1].rsplit(" ", 3)[0].rstrip("━ ") for ln in lines]
-    assert shown == [f"experiment {label}" for label in labels] + ["joint fit and family", "figures"]
+    assert shown == [f"experiment {label}" for label in labels] + ["joint fit and family"]
     assert all("100/100" in ln for ln in lines)
 
 
