@@ -634,7 +634,9 @@ def bounds(templates: Templates, spec, *, phase_step_deg: float = 0.5, specs: tu
            check_feasible: bool = True, merge_gap_db: float = 0.01) -> Bounds:
     """All bounds of ``spec`` at the template frequencies (see the module docstring).
 
-    ``specs`` restricts to some spec names (default: every spec set in ``spec``).
+    ``specs`` restricts to some spec names (default: every spec set in ``spec``). A spec with its
+    own design frequencies is bounded only at the template frequencies inside their range
+    (:meth:`Spec.applies`); elsewhere its rows have no forbidden interval.
     ``merge_gap_db``: forbidden intervals of single-plant specs closer than this are merged (the
     gaps between the intervals of neighbouring template points are sampling artefacts; merging
     errs on the safe side). At most ``MAX_INTERVALS`` intervals are kept per phase; beyond that
@@ -658,7 +660,10 @@ def bounds(templates: Templates, spec, *, phase_step_deg: float = 0.5, specs: tu
     out: dict[str, np.ndarray] = {}
     for name in names:
         arr = np.full((len(w), len(phases), MAX_INTERVALS, 2), np.nan)
+        applies = spec.applies(name, w)
         for i, om in enumerate(w):
+            if not applies[i]:
+                continue   # outside the spec's own frequencies: nothing forbidden here
             perm, starts, gstarts = order[i]
             q = q_all[i][perm]
             if name == "tracking":

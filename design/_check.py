@@ -207,7 +207,6 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
                             n_edge=n_edge, n_interior=n_interior, rng=rng)
     elif grid.key[:2] != (id(family), spec.omegas_rad_s):
         raise SpecError("grid", "a grid of another family or spec", "CheckGrid.of(family, spec)")
-    w_design = np.asarray(spec.omegas_rad_s)
     w = grid.omega_rad_s
     n_omega = len(w)
     lo, hi = grid.omega_range_rad_s
@@ -224,6 +223,7 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
     if spec.robust_stability_m is not None:
         v = tdb
         lim = np.full_like(v, 20 * math.log10(spec.robust_stability_m) + tol_db)
+        # (robust stability applies at every frequency)
         rows.append(_upper_row("robust_stability", v, lim, w, samples))
         freq_cols["t_max_db"] = v.max(axis=1)
         freq_cols["robust_stability_limit_db"] = lim[:, 0]
@@ -233,7 +233,9 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
         if weight is None:
             continue
         v = _db(fn())
-        lim = np.broadcast_to((_db(weight.mag(w)) + tol_db)[:, None], v.shape)
+        # outside the spec's own frequency range there is no limit
+        lim_w = np.where(weight.applies(w), _db(weight.mag(w)) + tol_db, np.inf)
+        lim = np.broadcast_to(lim_w[:, None], v.shape)
         rows.append(_upper_row(name, v, lim, w, samples))
         freq_cols[f"{name}_max_db"] = v.max(axis=1)
         freq_cols[f"{name}_limit_db"] = lim[:, 0]
@@ -242,8 +244,8 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
     if tr is not None:
         tu_db, tl_db = _db(tr.tu_mag(w)), _db(tr.tl_mag(w))
         curves.update(tu_db=tu_db, tl_db=tl_db)
-        w_max = tr.omega_max_rad_s if tr.omega_max_rad_s is not None else w_design.max()
-        band = w <= w_max * (1 + 1e-12)
+        w_max = spec.tracking_omega_max_rad_s()
+        band = (w <= w_max * (1 + 1e-12)) & (w >= (tr.omegas_rad_s[0] if tr.omegas_rad_s else 0.0) * (1 - 1e-9))
         if F is None:
             spread = tdb.max(axis=1) - tdb.min(axis=1)
             delta = tu_db - tl_db + tol_db

@@ -126,7 +126,7 @@ def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n
         raise DesignError("the prefilter must be strictly proper", reason="improper_prefilter")
     t0 = time.perf_counter()
     w_design = np.asarray(spec.omegas_rad_s)
-    w_max = tr.omega_max_rad_s if tr.omega_max_rad_s is not None else w_design.max()
+    w_max = spec.tracking_omega_max_rad_s()
     w = np.geomspace(w_design.min() / 10, w_max, n_omega)
     samples = family.samples(n_edge=12, n_interior=40, rng=np.random.default_rng(2))
     P = family.response(w, samples)

@@ -132,7 +132,11 @@ class ParametricFamily:
     (n_omega, n) directly (closed-loop stability can then not be checked from poles).
     ``nominal``: parameter values of the nominal plant (default: the lower corner of the box).
     ``allow_unstable``: unless True, a plant with a pole in Re s > 0 raises :class:`DesignError`
-    (poles at s = 0 are allowed).
+    (poles at s = 0 are allowed); ``allow_improper``: likewise for deg num > deg den.
+    ``delay(params)``: optional dead time tau (s, one per plant) of P(s) e^{-s tau}. The
+    responses (templates, bounds, the frequency rows of the check) use the exact delay; ``polys``
+    and ``tf`` (closed-loop poles and step responses of the check) carry the rational part times
+    the [``pade_order``/``pade_order``] Pade approximant of the delay.
     """
 
     name: str
@@ -142,6 +146,9 @@ class ParametricFamily:
     frf: Callable[[np.ndarray, Params], np.ndarray] | None = None
     allow_unstable: bool = False
     meta: dict = field(default_factory=dict, compare=False)
+    allow_improper: bool = False
+    delay: Callable[[Params], np.ndarray] | None = None
+    pade_order: int = 4
 
     def __post_init__(self) -> None:
         if (self.build is None) == (self.frf is None):
@@ -162,6 +169,10 @@ class ParametricFamily:
         if set(nominal) != set(ranges):
             raise SpecError("nominal", nominal, f"values for exactly the parameters {sorted(ranges)}")
         object.__setattr__(self, "nominal", {k: float(nominal[k]) for k in ranges})
+        if self.delay is not None and self.frf is not None:
+            raise SpecError("delay", self.delay, "a delay with build (an frf callable includes its own)")
+        if not (isinstance(self.pade_order, int) and 1 <= self.pade_order <= 10):
+            raise SpecError("pade_order", self.pade_order, "an integer in [1, 10]")
         if self.build is not None:
             corners = self._corners()
             self.validate(corners)
@@ -244,8 +255,8 @@ class ParametricFamily:
         return {k: pts[:, i].copy() for i, k in enumerate(names)}
 
     # --- responses -----------------------------------------------------------------------
-    def polys(self, params: Params) -> tuple[np.ndarray, np.ndarray]:
-        """Numerator and denominator coefficients, each (n, m), for parameter arrays."""
+    def rational_polys(self, params: Params) -> tuple[np.ndarray, np.ndarray]:
+        """Numerator and denominator coefficients, each (n, m), of the rational part (without the delay)."""
         if self.build is None:
             raise DesignError(f"family {self.name!r} is given by its frequency response only",
                               reason="no_tf")
@@ -255,14 +266,37 @@ class ParametricFamily:
         den = np.broadcast_to(np.atleast_2d(np.asarray(den, dtype=float)), (n, np.shape(den)[-1]))
         return num, den
 
+    def delays_s(self, params: Params) -> np.ndarray:
+        """The dead time of each plant (s); zeros without a delay."""
+        n = len(next(iter(params.values())))
+        if self.delay is None:
+            return np.zeros(n)
+        tau = np.broadcast_to(np.asarray(self.delay({k: np.asarray(v, dtype=float) for k, v in params.items()}),
+                                         dtype=float), (n,))
+        if not np.all(np.isfinite(tau)) or np.any(tau < 0):
+            raise DesignError(f"family {self.name!r}: a delay must be finite and >= 0 s", reason="bad_delay")
+        return tau
+
+    def polys(self, params: Params) -> tuple[np.ndarray, np.ndarray]:
+        """Numerator and denominator coefficients, each (n, m), for parameter arrays (with a
+        delay: the rational part times the Pade approximant of the delay, see the class)."""
+        num, den = self.rational_polys(params)
+        if self.delay is None:
+            return num, den
+        pn, pd_ = pade_coefficients(self.delays_s(params), self.pade_order)
+        return _rowmul(num, pn), _rowmul(den, pd_)
+
     def response(self, omega_rad_s: np.ndarray, params: Params) -> np.ndarray:
         """Complex responses P(j omega; p), shape (n_omega, n_samples)."""
         w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
         if self.frf is not None:
             return np.asarray(self.frf(w, params), dtype=complex)
-        num, den = self.polys(params)
+        num, den = self.rational_polys(params)
         s = 1j * w
-        return _horner(num, s) / _horner(den, s)
+        resp = _horner(num, s) / _horner(den, s)
+        if self.delay is not None:
+            resp = resp * np.exp(-1j * w[:, None] * self.delays_s(params)[None, :])
+        return resp
 
     @property
     def nominal_params(self) -> dict[str, float]:
@@ -278,8 +312,9 @@ class ParametricFamily:
             fine = np.geomspace(min(w.min(), 1e-4), w.max(), 4000)
             ph = np.unwrap(np.angle(self.nominal_response(fine)))
             return np.interp(np.log(w), np.log(fine), ph)
-        num, den = self.polys({k: np.array([v]) for k, v in self._nominal.items()})
-        return continuous_phase_rad(num[0], den[0], omega_rad_s)
+        p0 = {k: np.array([v]) for k, v in self._nominal.items()}
+        num, den = self.rational_polys(p0)
+        return continuous_phase_rad(num[0], den[0], omega_rad_s) - np.asarray(omega_rad_s, dtype=float) * self.delays_s(p0)[0]
 
     def tf(self, sample: dict[str, float]) -> control.TransferFunction:
         """The plant for one parameter sample as a ``control.TransferFunction``."""
@@ -293,18 +328,44 @@ class ParametricFamily:
         """Raise :class:`DesignError` if a sampled plant is improper or (unless allowed) unstable."""
         if self.build is None:
             return
-        num, den = self.polys(params)
+        num, den = self.rational_polys(params)
+        self.delays_s(params)
         for i in range(num.shape[0]):
             n_i = np.trim_zeros(num[i], "f")
             d_i = np.trim_zeros(den[i], "f")
             where = {k: float(v[i]) for k, v in params.items()}
-            if len(d_i) == 0 or len(n_i) > len(d_i):
+            if len(d_i) == 0:
+                raise DesignError(f"family {self.name!r} has a zero denominator at {where}",
+                                  reason="improper_plant", params=where)
+            if len(n_i) > len(d_i) and not self.allow_improper:
                 raise DesignError(f"family {self.name!r} has an improper plant at {where}: "
-                                  "deg num > deg den", reason="improper_plant", params=where)
+                                  "deg num > deg den (allow_improper=True to override)",
+                                  reason="improper_plant", params=where)
             if not self.allow_unstable and np.any(np.real(np.roots(d_i)) > 1e-9):
                 raise DesignError(f"family {self.name!r} has an unstable plant at {where}; the bounds "
                                   "assume a stable family (pass allow_unstable=True to override)",
                                   reason="unstable_plant", params=where)
+
+
+def pade_coefficients(tau_s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The [order/order] Pade approximant of e^{-s tau} for each tau: (num, den), each
+    (n, order + 1), highest power first; tau = 0 gives 1/1 (leading zeros)."""
+    tau = np.asarray(tau_s, dtype=float)
+    k = np.arange(order + 1)
+    c = np.array([math.factorial(2 * order - i) * math.factorial(order)
+                  / (math.factorial(2 * order) * math.factorial(i) * math.factorial(order - i)) for i in k])
+    powers = tau[:, None] ** k[None, :]          # coefficient of s^i: c_i tau^i (den), (-1)^i c_i tau^i (num)
+    den = (c[None, :] * powers)[:, ::-1]
+    num = (c[None, :] * powers * (-1.0) ** k[None, :])[:, ::-1]
+    return num, den
+
+
+def _rowmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise polynomial products of (n, m1) and (n, m2) coefficient arrays."""
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for j in range(b.shape[1]):
+        out[:, j:j + a.shape[1]] += a * b[:, j:j + 1]
+    return out
 
 
 def _pair(name: str, rng: Sequence[float]) -> tuple[float, float]:

@@ -70,53 +70,111 @@ def _check_keys(d: dict, cls: type, where: str) -> None:
                             f"one of the keys {', '.join(valid)}")
 
 
+def _omegas(values: object, name: str) -> tuple[float, ...]:
+    """A sorted tuple of distinct finite frequencies > 0 (rad/s); anything else names ``name``."""
+    try:
+        om = np.atleast_1d(np.asarray(values, dtype=float))
+    except (TypeError, ValueError):
+        raise SpecError(name, values, "a list of frequencies > 0 in rad/s") from None
+    if om.ndim != 1 or len(om) == 0 or not np.all(np.isfinite(om)) or np.any(om <= 0):
+        raise SpecError(name, values, "a non-empty list of finite frequencies > 0 rad/s")
+    if len(np.unique(om)) != len(om):
+        raise SpecError(name, values, "distinct frequencies")
+    return tuple(float(w) for w in np.sort(om))
+
+
+def _in_range(omegas: tuple[float, ...] | None, omega_rad_s: np.ndarray) -> np.ndarray:
+    """True where ``omega_rad_s`` lies in [min, max] of ``omegas`` (everywhere for None)."""
+    w = np.asarray(omega_rad_s, dtype=float)
+    if omegas is None:
+        return np.ones(w.shape, dtype=bool)
+    return (w >= omegas[0] * (1 - 1e-9)) & (w <= omegas[-1] * (1 + 1e-9))
+
+
 @dataclass(frozen=True)
 class Weight:
-    """A magnitude bound W(omega): a constant ``value`` or a transfer function ``num/den``."""
+    """A magnitude bound W(omega): a constant ``value``, a transfer function ``num/den`` (proper
+    or not: a bound is only evaluated at frequencies), or ``points`` = [[omega_rad_s, magnitude],
+    ...] (at least two, increasing in omega; interpolated linearly in log omega and log magnitude,
+    held constant beyond the first and last points).
+
+    ``omegas_rad_s``: the spec's own design frequencies. Given, the spec is bounded at them and
+    at any other bound frequency inside their range [min, max], and checked over that range only;
+    absent, it applies at every frequency."""
 
     value: float | None = None
     num: tuple[float, ...] | None = None
     den: tuple[float, ...] | None = None
+    points: tuple[tuple[float, float], ...] | None = None
+    omegas_rad_s: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        given = [n for n, v in (("value", self.value), ("num/den", self.num if self.num is not None else self.den),
+                                ("points", self.points)) if v is not None]
+        if len(given) != 1:
+            raise SpecError("weight", self, "exactly one of value, num/den or points")
         if self.value is not None:
-            if self.num is not None or self.den is not None:
-                raise SpecError("weight", self, "either value or num/den, not both")
-            v = float(self.value)
-            if not (np.isfinite(v) and v > 0):
+            v = self.value
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (np.isfinite(v) and v > 0):
                 raise SpecError("weight.value", self.value, "a finite magnitude > 0")
-            object.__setattr__(self, "value", v)
+            object.__setattr__(self, "value", float(v))
+        elif self.points is not None:
+            try:
+                pts = np.asarray(self.points, dtype=float)
+            except (TypeError, ValueError):
+                raise SpecError("weight.points", self.points, "a list of [omega_rad_s, magnitude] pairs") from None
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or not np.all(np.isfinite(pts)) \
+                    or np.any(pts <= 0) or np.any(np.diff(pts[:, 0]) <= 0):
+                raise SpecError("weight.points", self.points,
+                                "at least two [omega_rad_s, magnitude] pairs, omega increasing, both > 0")
+            object.__setattr__(self, "points", tuple((float(a), float(b)) for a, b in pts))
         else:
             if self.num is None or self.den is None:
                 raise SpecError("weight", self, "a value, or both num and den")
             object.__setattr__(self, "num", _poly(self.num, "weight.num"))
             object.__setattr__(self, "den", _poly(self.den, "weight.den"))
-            if len(self.num) > len(self.den):
-                raise SpecError("weight.num", self.num, "a proper weight (deg num <= deg den)")
+        if self.omegas_rad_s is not None:
+            object.__setattr__(self, "omegas_rad_s", _omegas(self.omegas_rad_s, "weight.omegas_rad_s"))
 
     @classmethod
     def coerce(cls, obj: object, name: str) -> Weight | None:
         if obj is None or isinstance(obj, Weight):
             return obj
-        if isinstance(obj, int | float):
+        if isinstance(obj, int | float) and not isinstance(obj, bool):
             try:
                 return cls(value=float(obj))
             except SpecError as exc:
                 raise SpecError(name, obj, exc.allowed) from None
         if isinstance(obj, dict):
             _check_keys(obj, cls, name)
-            return cls(**obj)
-        raise SpecError(name, obj, "a number or a table {num = [...], den = [...]}")
+            try:
+                return cls(**obj)
+            except SpecError as exc:   # name the spec's key, not the generic "weight"
+                raise SpecError(exc.field.replace("weight", name, 1), exc.value, exc.allowed) from None
+        raise SpecError(name, obj, "a number or a table {num = [...], den = [...]}, {value = ...} or "
+                                   "{points = [[omega_rad_s, magnitude], ...]}")
+
+    @property
+    def is_flat(self) -> bool:
+        """A bare constant (the flat form ``name = number``)."""
+        return self.value is not None and self.omegas_rad_s is None
 
     def to_spec_value(self) -> float | dict:
-        """The value in a spec table: the bare number for a constant, else :meth:`to_dict`."""
-        return self.value if self.value is not None else self.to_dict()
+        """The value in a spec table: the bare number for a flat constant, else :meth:`to_dict`."""
+        return self.value if self.is_flat and self.value is not None else self.to_dict()
+
+    def applies(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        """Where the bound applies: inside the range of its own frequencies (everywhere without)."""
+        return _in_range(self.omegas_rad_s, omega_rad_s)
 
     def mag(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """|W(j omega)| at each frequency (same shape as ``omega_rad_s``)."""
         w = np.asarray(omega_rad_s, dtype=float)
         if self.value is not None:
             return np.full(w.shape, self.value)
+        if self.points is not None:
+            pts = np.asarray(self.points)
+            return np.exp(np.interp(np.log(w), np.log(pts[:, 0]), np.log(pts[:, 1])))
         num, den = self._tf()
         s = 1j * w
         return np.abs(np.polyval(num, s) / np.polyval(den, s))
@@ -127,11 +185,18 @@ class Weight:
         return np.asarray(self.num), np.asarray(self.den)
 
     def to_dict(self) -> dict:
-        """``{"value": v}`` or ``{"num": [...], "den": [...]}``; :meth:`from_dict` inverts it."""
+        """``{"value": v}``, ``{"num": [...], "den": [...]}`` or ``{"points": [...]}`` (with
+        ``omegas_rad_s`` when set); :meth:`from_dict` inverts it."""
         if self.value is not None:
-            return {"value": self.value}
-        num, den = self._tf()
-        return {"num": [float(v) for v in num], "den": [float(v) for v in den]}
+            out: dict = {"value": self.value}
+        elif self.points is not None:
+            out = {"points": [list(p) for p in self.points]}
+        else:
+            num, den = self._tf()
+            out = {"num": [float(v) for v in num], "den": [float(v) for v in den]}
+        if self.omegas_rad_s is not None:
+            out["omegas_rad_s"] = list(self.omegas_rad_s)
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> Weight:
@@ -208,7 +273,9 @@ class Tracking:
     synthesised. ``settling_time_s``, ``overshoot_max`` and ``steady_state_error_max`` are also
     what :func:`workbench.design.check` tests the step responses of F T against, when given.
     ``omega_max_rad_s`` caps the frequency range of the frequency-domain tracking check
-    (default: the largest design frequency).
+    (default: the largest design frequency, or of ``omegas_rad_s``). ``omegas_rad_s``: tracking's
+    own design frequencies (bounded there and at any bound frequency inside their range; checked
+    over that range), as for a :class:`Weight`.
     """
 
     tu_num: tuple[float, ...] | None = None
@@ -220,8 +287,11 @@ class Tracking:
     rise_time_s: float | None = None
     steady_state_error_max: float | None = None
     omega_max_rad_s: float | None = None
+    omegas_rad_s: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.omegas_rad_s is not None:
+            object.__setattr__(self, "omegas_rad_s", _omegas(self.omegas_rad_s, "tracking.omegas_rad_s"))
         for name, lo, hi in (("settling_time_s", 0.0, 1e6), ("rise_time_s", 0.0, 1e6),
                              ("overshoot_max", 0.0, 1.0), ("steady_state_error_max", 0.0, 1.0),
                              ("omega_max_rad_s", 0.0, 1e9)):
@@ -258,6 +328,10 @@ class Tracking:
         if self.tu_num is None or self.tu_den is None or self.tl_num is None or self.tl_den is None:
             raise SpecError("tracking", "no models", "tu_num/tu_den/tl_num/tl_den")
         return np.asarray(self.tu_num), np.asarray(self.tu_den), np.asarray(self.tl_num), np.asarray(self.tl_den)
+
+    def applies(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        """Where tracking is bounded: inside the range of its own frequencies (everywhere without)."""
+        return _in_range(self.omegas_rad_s, omega_rad_s)
 
     def tu(self) -> control.TransferFunction:
         num, den, _, _ = self.models()
@@ -308,9 +382,13 @@ class Spec:
     ``input_disturbance``: |P/(1+L)| <= W (N/duty); ``control_effort``: |G/(1+L)| <= W
     (duty/N); ``tracking``: :class:`Tracking`; ``ts_s``: sample period for discretisation and
     the cost of feedback.
+
+    ``omegas_rad_s`` after construction: every design frequency (the common list and the specs'
+    own ``omegas_rad_s``, sorted); the common list may be left out when some spec has its own.
+    A spec without its own frequencies applies at every frequency (:meth:`applies`).
     """
 
-    omegas_rad_s: tuple[float, ...]
+    omegas_rad_s: tuple[float, ...] = ()
     robust_stability_m: float | None = None
     sensitivity: Weight | None = None
     input_disturbance: Weight | None = None
@@ -319,29 +397,38 @@ class Spec:
     ts_s: float = 0.01
 
     def __post_init__(self) -> None:
-        try:
-            om = np.atleast_1d(np.asarray(self.omegas_rad_s, dtype=float))
-        except (TypeError, ValueError):
-            raise SpecError("omegas_rad_s", self.omegas_rad_s, "a list of frequencies > 0 in rad/s") from None
-        if om.ndim != 1 or len(om) == 0 or not np.all(np.isfinite(om)) or np.any(om <= 0):
-            raise SpecError("omegas_rad_s", self.omegas_rad_s, "a non-empty list of finite frequencies > 0 rad/s")
-        if len(np.unique(om)) != len(om):
-            raise SpecError("omegas_rad_s", self.omegas_rad_s, "distinct frequencies")
-        object.__setattr__(self, "omegas_rad_s", tuple(float(w) for w in np.sort(om)))
+        for name in _WEIGHT_FIELDS:
+            object.__setattr__(self, name, Weight.coerce(getattr(self, name), name))
+        if isinstance(self.tracking, dict):
+            object.__setattr__(self, "tracking", Tracking.from_dict(self.tracking))
+        elif self.tracking is not None and not isinstance(self.tracking, Tracking):
+            raise SpecError("tracking", self.tracking, "a table or a Tracking")
+        own = [w for w in self._own_omegas() if w is not None]
+        given = self.omegas_rad_s is not None and not (isinstance(self.omegas_rad_s, tuple | list)
+                                                       and len(self.omegas_rad_s) == 0)
+        if not given and not own:
+            raise SpecError("omegas_rad_s", None, "a list of design frequencies (required)")
+        om = _omegas(self.omegas_rad_s, "omegas_rad_s") if given else ()
+        if own:  # the design frequencies: the common ones and every spec's own
+            om = tuple(float(w) for w in np.unique(np.concatenate([np.asarray(om, dtype=float), *own])))
+        object.__setattr__(self, "omegas_rad_s", om)
         if self.robust_stability_m is not None:
             m = self.robust_stability_m
             if not isinstance(m, int | float) or not np.isfinite(m) or not 1.0 < m <= 100.0:
                 raise SpecError("robust_stability_m", m, "a number in (1, 100]")
             object.__setattr__(self, "robust_stability_m", float(m))
-        for name in _WEIGHT_FIELDS:
-            object.__setattr__(self, name, Weight.coerce(getattr(self, name), name))
-        if self.sensitivity is not None and self.sensitivity.value is not None and self.sensitivity.value <= 1.0:
+        if self.sensitivity is not None and self.sensitivity.is_flat and self.sensitivity.value is not None \
+                and self.sensitivity.value <= 1.0:
             # |S| <= W < 1 at every frequency is impossible for a strictly proper loop
-            raise SpecError("sensitivity", self.sensitivity.value, "a constant bound > 1 (or a frequency weight)")
-        if isinstance(self.tracking, dict):
-            object.__setattr__(self, "tracking", Tracking.from_dict(self.tracking))
-        elif self.tracking is not None and not isinstance(self.tracking, Tracking):
-            raise SpecError("tracking", self.tracking, "a table or a Tracking")
+            raise SpecError("sensitivity", self.sensitivity.value,
+                            "a constant bound > 1, a frequency weight, or {value = ..., omegas_rad_s = [...]}")
+        for name in _WEIGHT_FIELDS + ("tracking",):
+            item = getattr(self, name)
+            if isinstance(item, Weight) and item.points is not None and item.omegas_rad_s is not None:
+                lo, hi = item.points[0][0], item.points[-1][0]
+                if item.omegas_rad_s[0] < lo * (1 - 1e-9) or item.omegas_rad_s[-1] > hi * (1 + 1e-9):
+                    raise SpecError(f"{name}.omegas_rad_s", list(item.omegas_rad_s),
+                                    f"frequencies inside the points' range [{lo:g}, {hi:g}] rad/s")
         ts = self.ts_s
         if not isinstance(ts, int | float) or not np.isfinite(ts) or not 0.0 < ts <= 10.0:
             raise SpecError("ts_s", ts, "a sample period in (0, 10] s")
@@ -349,6 +436,28 @@ class Spec:
         if self.ts_s > 0 and max(self.omegas_rad_s) >= math.pi / self.ts_s:
             raise SpecError("omegas_rad_s", max(self.omegas_rad_s),
                             f"frequencies below the Nyquist frequency pi/ts_s = {math.pi / self.ts_s:g} rad/s")
+
+    def _own_omegas(self) -> list[tuple[float, ...] | None]:
+        return [getattr(getattr(self, n), "omegas_rad_s", None) for n in _WEIGHT_FIELDS + ("tracking",)]
+
+    def applies(self, name: str, omega_rad_s: np.ndarray) -> np.ndarray:
+        """Where spec ``name`` is bounded and checked: inside the range of its own frequencies,
+        everywhere without (robust stability always)."""
+        omega = np.asarray(omega_rad_s, dtype=float)
+        item = None if name == "robust_stability" else getattr(self, name)
+        if item is None:
+            return np.ones(omega.shape, dtype=bool)
+        return item.applies(omega)
+
+    def tracking_omega_max_rad_s(self) -> float:
+        """The top of the frequency-domain tracking check: ``tracking.omega_max_rad_s``, else the
+        largest of tracking's own frequencies, else the largest design frequency."""
+        tr = self.tracking
+        if tr is not None and tr.omega_max_rad_s is not None:
+            return tr.omega_max_rad_s
+        if tr is not None and tr.omegas_rad_s is not None:
+            return tr.omegas_rad_s[-1]
+        return max(self.omegas_rad_s)
 
     @staticmethod
     def valid_keys() -> list[str]:
@@ -376,8 +485,6 @@ class Spec:
         for key in d:
             if key not in valid:
                 raise SpecError(key, d[key], f"one of the keys {', '.join(valid)}")
-        if "omegas_rad_s" not in d:
-            raise SpecError("omegas_rad_s", None, "a list of design frequencies (required)")
         return cls(**d)
 
     @classmethod
