@@ -339,7 +339,7 @@ class ParametricFamily:
                                   reason="improper_plant", params=where)
             if len(n_i) > len(d_i) and not self.allow_improper:
                 raise DesignError(f"family {self.name!r} has an improper plant at {where}: "
-                                  "deg num > deg den (allow_improper=True to override)",
+                                  "deg num > deg den (allow_improper = true overrides)",
                                   reason="improper_plant", params=where)
             if not self.allow_unstable and np.any(np.real(np.roots(d_i)) > 1e-9):
                 raise DesignError(f"family {self.name!r} has an unstable plant at {where}; the bounds "

@@ -156,7 +156,8 @@ app.add_typer(design_app, name="design")
 @design_app.command("new")
 def design_new(
     ctx: typer.Context,
-    family: str = typer.Argument(..., help="An identify version id (prefix, tag) or 'paper'."),
+    family: str = typer.Argument(..., help="An identify version id (prefix, tag), 'paper', or a family file "
+                                           "(a .toml with a plant expression in s, or a .csv of measured responses)."),
     spec: str = typer.Option("paper", "--spec", help="'paper' or a spec TOML file."),
     structure: str = typer.Option("paper", "--structure", help="Controller structure for loop shaping."),
     seed: int = typer.Option(0, "--seed", help="Seed of the loop-shaping search."),
@@ -177,8 +178,11 @@ def design_new(
 @design_app.command("check")
 def design_check(
     ctx: typer.Context,
-    family: str = typer.Option("paper", "--family", help="'paper' or an identify version id."),
-    controller: str = typer.Option("paper", "--controller", help="'paper' or a design version id."),
+    family: str = typer.Option("paper", "--family", help="'paper', an identify version id, or a family file "
+                                                         "(.toml plant expression or .csv of measured responses)."),
+    controller: str = typer.Option("paper", "--controller",
+                                   help="'paper', a design version id, or a controller TOML ([G] and optional [F]: "
+                                        "num/den or zeros/poles/gain; ts_s for coefficients in z)."),
     spec: str = typer.Option("paper", "--spec", help="'paper' or a spec TOML file."),
     n_omega: int = typer.Option(600, "--n-omega", help="Frequency points of the dense grid (>= 500)."),
     as_json: bool = typer.Option(False, "--json", help="Print the full check report as JSON."),
@@ -222,7 +226,10 @@ def _render_check(report) -> None:
 @app.command()
 def validate(
     ctx: typer.Context,
-    design_id: str = typer.Argument(..., help="A design version id (prefix, tag)."),
+    design_id: str = typer.Argument(..., help="A design version id (prefix, tag), or a controller TOML "
+                                              "([G] and optional [F], continuous or with ts_s in z)."),
+    spec: str = typer.Option(None, "--spec", help="With a controller TOML: 'paper' (default) or a spec TOML, "
+                                                  "for the Tl/Tu step envelope and the settling time."),
     scenarios: str = typer.Option("paper", "--scenarios", help="'paper', 'short' or a scenarios TOML file."),
     baselines: str = typer.Option("paper,pid75,pid30", "--baselines",
                                   help="Comma-separated: paper (the published G, F), pid75, pid30; '' for none."),
@@ -240,7 +247,8 @@ def validate(
     names = tuple(b.strip() for b in baselines.split(",") if b.strip())
     st = state(ctx)
     result = run_validate(st.store(), design_id, ValidateOptions(scenarios=scenarios, baselines=names),
-                          force=force, progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
+                          force=force, progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0),
+                          spec_ref=spec)
     _print_results([result], as_json)
     _exit_for([result])
 

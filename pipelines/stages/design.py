@@ -4,7 +4,8 @@ Templates of the family at the design frequencies, exact bounds on the Nichols c
 loop shaping (least cost of feedback meeting every bound), the prefilter, the dense verification
 over the whole family, discretisation at Ts with anti-windup coefficients, and the same
 verification of the paper's published G and F for comparison. The family is an identify version's
-``family.json`` (its envelope box) or the seed paper's own family (``paper``).
+``family.json`` (its envelope box), the seed paper's own family (``paper``), or a family file (a
+family TOML with a plant expression, or a CSV of measured responses: :mod:`workbench.pipelines.io.families`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING
 
 from workbench.pipelines.config.campaign import DesignOptions
 from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.io.families import family_file_key, is_family_file, load_family_file
 from workbench.pipelines.stages.engine import Artefacts, Stage, StageResult, execute, require_memory, steps
 
 if TYPE_CHECKING:
@@ -28,10 +30,14 @@ STAGE = "design"
 
 
 def family_source(store: Store, ref: str) -> tuple[str, list[str]]:
-    """``("paper", [])`` or ``(identify id, [id])``: which family ``ref`` names, checked without
-    building it (the cache lookup must not pay for python-control)."""
+    """``("paper", [])``, ``("file:NAME:SHA256", [])`` for a family file, or ``(identify id, [id])``:
+    which family ``ref`` names, checked without building it (the cache lookup must not pay for
+    python-control)."""
     if ref == "paper":
         return "paper", []
+    if is_family_file(ref):
+        key = family_file_key(ref)
+        return f"file:{key['family_file']}:{key['family_sha256']}", []
     vid = store.resolve(ref)
     info = store.show(vid)
     names = {a["name"] for a in info.get("artefacts", [])}
@@ -49,6 +55,9 @@ def load_family(store: Store, ref: str):
     source, inputs = family_source(store, ref)
     if source == "paper":
         return paper_family(), {"source": "paper", "name": "the seed paper's Eq. (2)"}, []
+    if source.startswith("file:"):
+        family, info = load_family_file(ref)
+        return family, info, []
     v = store.load(source)
     fam = v.json["family"]
     env = fam["envelope"]
@@ -233,9 +242,15 @@ def _notes(report, report_paper) -> list[str]:
 
 
 def check_command(store: Store, *, family: str, controller: str, spec: str, n_omega: int):
-    """``workbench design check``: any family with any controller (``paper`` for the published one)."""
+    """``workbench design check``: any family with any controller (``paper`` for the published one,
+    a design version, or a controller TOML: :mod:`workbench.pipelines.config.controller`)."""
+    from workbench.pipelines.config.controller import is_controller_file, load_controller
+
     if controller == "paper":
         G, F = paper_controllers()
+    elif is_controller_file(controller):
+        cf = load_controller(controller)
+        G, F = cf.G, cf.F
     else:
         G, F = controller_tfs(design_version(store, controller).json["controller"])
     return check_controllers(store, family=family, G=G, F=F, spec=spec, n_omega=n_omega)
@@ -252,8 +267,9 @@ def design_version(store: Store, ref: str):
 
 
 def check_controllers(store: Store, *, family: str, G, F, spec: str, n_omega: int):
-    """The dense check of controller ``G`` and prefilter ``F`` (or None) over ``family`` ('paper' or
-    an identify version) against ``spec`` ('paper' or a TOML file): ``design check`` and the studio."""
+    """The dense check of controller ``G`` and prefilter ``F`` (or None) over ``family`` ('paper',
+    an identify version or a family file) against ``spec`` ('paper' or a TOML file): ``design check``
+    and the studio."""
     from workbench.design import check
 
     if n_omega < 2:

@@ -140,13 +140,37 @@ STAGE_DEF = Stage(STAGE, __name__)
 
 
 def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: bool = False,
-             progress_factory=None) -> StageResult:
-    """Run every scenario with every controller; one store version with the recordings and metrics."""
+             progress_factory=None, spec_ref: str | None = None) -> StageResult:
+    """Run every scenario with every controller; one store version with the recordings and metrics.
+
+    ``design_ref``: a design version, or a controller TOML (:mod:`workbench.pipelines.config.controller`;
+    its discrete coefficients run as given, a continuous one is discretised by Tustin at the rig's
+    sample period). For a controller file ``spec_ref`` ('paper', the default, or a spec TOML) gives
+    the Tl/Tu envelope and the settling time the steps are judged against; a design version
+    carries its own spec."""
+    from workbench.pipelines.config.controller import controller_file_key, is_controller_file
+
+    scenarios_ref = options.scenarios
+    if is_controller_file(design_ref):
+        from workbench.pipelines.stages.design import spec_key
+
+        spec_ref = spec_ref or "paper"
+        file_key = {**controller_file_key(design_ref), **spec_key(spec_ref)}
+        scenarios = load_scenarios(scenarios_ref)
+        base_params = load_rig_params("")
+        params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
+                  "rig_params": base_params.digest(), **file_key}
+        return execute(store, STAGE_DEF, params, [],
+                       lambda: _compute(store, design_ref, scenarios, options, base_params, params, progress_factory,
+                                        source=_FileDesign(design_ref, spec_ref, base_params.ts_s)),
+                       force=force)
+    if spec_ref is not None:
+        raise PipelineError("--spec goes with a controller TOML; a design version carries its own spec")
     design_id = store.resolve(design_ref)
     info = store.show(design_id)
     if info["stage"] != "design" or "controller.json" not in {a["name"] for a in info["artefacts"]}:
         raise PipelineError(f"{design_id} is a {info['stage']} version; validate takes a design version "
-                            "(one with a controller.json)")
+                            "(one with a controller.json) or a controller TOML")
     scenarios = load_scenarios(options.scenarios)
     base_params = load_rig_params("")
     params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
@@ -156,8 +180,21 @@ def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: 
                    force=force)
 
 
+class _FileDesign:
+    """What validate reads of a design version (``json["controller"]``, ``json["spec"]``), for a
+    controller file and a spec."""
+
+    def __init__(self, path: str, spec_ref: str, ts_s: float) -> None:
+        from workbench.pipelines.config.controller import load_controller
+        from workbench.pipelines.stages.design import load_spec
+
+        self.id = path
+        self.json = {"controller": load_controller(path).controller_json(ts_s),
+                     "spec": load_spec(spec_ref).to_dict()}
+
+
 def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_params, params,
-             progress_factory) -> Artefacts:
+             progress_factory, source=None) -> Artefacts:
     import pandas as pd
 
     from workbench.pipelines.analysis.metrics import Limits, step_rows
@@ -165,7 +202,7 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
     from workbench.rig import SimulatedRig
     from workbench.rig.loop import run_closed_loop
 
-    design_version = store.load(design_id)
+    design_version = store.load(design_id) if source is None else source
     ts_s = base_params.ts_s
     limits = Limits(duty_min=base_params.duty_min, duty_max=base_params.duty_max,
                     relief_pressure_pa=base_params.relief_pressure_pa, stroke_m=base_params.stroke_m)
