@@ -34,6 +34,7 @@ from .store import RebuildReport as RebuildReport
 from .store import RemoveReport as RemoveReport
 from .store import Store as Store
 from .store import VerifyReport as VerifyReport
+from .store import StoredController as StoredController
 from .store import Version as Version
 
 __all__ = [
@@ -59,6 +60,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "SchemaVersionError",
     "Store",
+    "StoredController",
     "StoreError",
     "UnknownArtefactError",
     "UnknownIdError",

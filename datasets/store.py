@@ -513,6 +513,19 @@ class Version:
         return f"Version({self.id!r}, stage={self.stage!r}, status={self.status!r}, files={sorted(self.files)})"
 
 
+@dataclass(frozen=True)
+class StoredController:
+    """A design version's controller as ``control.TransferFunction`` objects (:meth:`Store.controller`)."""
+
+    id: str
+    G: Any
+    F: Any
+    G_discrete: Any
+    F_discrete: Any
+    ts_s: float
+    units: dict[str, str]
+
+
 class Draft:
     """A version being written; see :meth:`Store.draft`. ``id`` is known from the start."""
 
@@ -1241,6 +1254,32 @@ class Store:
         """The version ``ref`` (see :meth:`resolve`) with lazily loaded tables, recordings and JSON."""
         vid = self.resolve(ref)
         return Version(self._row(vid), self._artefacts(vid), verify)
+
+    def controller(self, ref: str) -> StoredController:
+        """The controller of a design version ``ref`` (its ``controller.json``) as python-control
+        transfer functions: ``G``, ``F`` continuous (s), ``G_discrete``, ``F_discrete`` in z at
+        ``ts_s`` (the coefficients a rig runs); ``F``/``F_discrete`` are None without a prefilter.
+        Units: G from force error in N to duty, F unit-free. Raises :class:`FormatError` for a
+        version without a controller.json (not a design version)."""
+        import control  # python-control only here: the store itself does not need it
+
+        v = self.load(ref)
+        if "controller" not in v.json:
+            raise FormatError(f"{v.id}/controller.json", f"missing (a {v.info['stage']} version): give a design version")
+        cj = v.json["controller"]
+        try:
+            ts = float(cj["ts_s"])
+            tfs: dict[str, Any] = {}
+            for part in ("G", "F"):
+                if part not in cj:
+                    tfs[part] = tfs[part + "_discrete"] = None
+                    continue
+                cont, disc = cj[part]["continuous"], cj[part]["discrete"]
+                tfs[part] = control.tf(list(cont["num"]), list(cont["den"]))
+                tfs[part + "_discrete"] = control.tf(list(disc["b"]), list(disc["a"]), float(disc["ts_s"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FormatError(f"{v.id}/controller.json", f"not in the design stage's form ({exc!r})") from None
+        return StoredController(id=v.id, ts_s=ts, units=dict(cj.get("units", {})), **tfs)
 
     def artefact_path(self, ref: str, name: str) -> Path:
         """Path of the immutable object holding artefact ``name`` of ``ref`` (do not write to it)."""
