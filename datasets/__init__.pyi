@@ -33,8 +33,8 @@ from .store import GcReport as GcReport
 from .store import RebuildReport as RebuildReport
 from .store import RemoveReport as RemoveReport
 from .store import Store as Store
-from .store import VerifyReport as VerifyReport
 from .store import StoredController as StoredController
+from .store import VerifyReport as VerifyReport
 from .store import Version as Version
 
 __all__ = [

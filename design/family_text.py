@@ -97,16 +97,20 @@ def parse_expression(text: object, names: tuple[str, ...], key: str):
 def _coefficient_functions(coeffs, params: tuple[str, ...]) -> list[Callable[[Params], np.ndarray]]:
     import sympy
 
-    out = []
+    def constant(value: float) -> Callable[[Params], np.ndarray]:
+        return lambda p: np.full(len(next(iter(p.values()))), value)
+
+    def function(f: Callable[..., object], free: list[str]) -> Callable[[Params], np.ndarray]:
+        return lambda p: np.broadcast_to(np.asarray(f(*[p[n] for n in free]), dtype=float), (len(p[free[0]]),))
+
+    out: list[Callable[[Params], np.ndarray]] = []
     for c in coeffs:
         free = sorted(str(v) for v in c.free_symbols)
         if not free:
-            value = float(c)
-            out.append(lambda p, value=value: np.full(len(next(iter(p.values()))), value))
+            out.append(constant(float(c)))
         else:
-            f = sympy.lambdify([sympy.Symbol(n, real=True) for n in free], c, modules="numpy")
-            out.append(lambda p, f=f, free=free: np.broadcast_to(
-                np.asarray(f(*[p[n] for n in free]), dtype=float), (len(p[free[0]]),)))
+            out.append(function(sympy.lambdify([sympy.Symbol(n, real=True) for n in free], c, modules="numpy"),
+                                free))
     del params
     return out
 
@@ -185,16 +189,16 @@ def family_from_dict(d: Mapping, *, default_name: str = "family") -> ParametricF
     def build(p: Params) -> tuple[np.ndarray, np.ndarray]:
         return np.stack([f(p) for f in num_f], axis=1), np.stack([f(p) for f in den_f], axis=1)
 
-    delay = None
+    delay: Callable[[Params], np.ndarray] | None = None
     if "delay_s" in d:
         tau = d["delay_s"]
         if isinstance(tau, int | float) and not isinstance(tau, bool):
             if not (math.isfinite(tau) and tau >= 0):
                 raise SpecError("delay_s", tau, "a delay >= 0 s, or an expression in the parameters")
-            value = float(tau)
-            if value > 0:
-                def delay(p: Params, value=value) -> np.ndarray:
-                    return np.full(len(next(iter(p.values()))), value)
+            if float(tau) > 0:
+                import sympy
+
+                (delay,) = _coefficient_functions([sympy.Float(float(tau))], names)
         else:
             expr, _ = parse_expression(tau, names, "delay_s")
             (f_tau,) = _coefficient_functions([expr], names)
@@ -239,10 +243,10 @@ def frf_family_from_columns(columns: Mapping[str, np.ndarray], *, name: str = "m
                                                   "phase_rad_E, or re_E with im_E (E names the experiment)")
     if not exps:
         raise SpecError("columns", sorted(columns), "at least one experiment (e.g. mag_E and phase_deg_E)")
-    responses = []
+    responses: list[np.ndarray] = []
     for label, parts in exps.items():
         if set(parts) == {"re", "im"}:
-            responses.append(parts["re"] + 1j * parts["im"])
+            responses.append(np.asarray(parts["re"] + 1j * parts["im"], dtype=complex))
             continue
         mags = [k for k in ("mag", "mag_db") if k in parts]
         phases = [k for k in ("phase_deg", "phase_rad") if k in parts]
@@ -252,7 +256,7 @@ def frf_family_from_columns(columns: Mapping[str, np.ndarray], *, name: str = "m
                             "or re_ and im_")
         mag = parts["mag"] if mags[0] == "mag" else 10 ** (parts["mag_db"] / 20)
         ph = np.radians(parts["phase_deg"]) if phases[0] == "phase_deg" else parts["phase_rad"]
-        responses.append(mag * np.exp(1j * ph))
+        responses.append(np.asarray(mag * np.exp(1j * ph), dtype=complex))
     labels = tuple(exps)
     idx = 0
     if nominal_experiment is not None:

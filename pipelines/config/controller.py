@@ -189,7 +189,7 @@ def load_controller(ref: str) -> ControllerFile:
         raise CampaignError(f"{path}: G and F have different ts_s ({sorted(map(str, ts_set))}); give both the same")
     ts = ts_set.pop()
     tfs: dict[str, Any] = {}
-    discrete = None
+    discrete: dict[str, tuple[list[float], list[float]]] | None = None
     if ts is None:
         for name, (num, den, _) in parts.items():
             tfs[name] = control.tf(num, den)

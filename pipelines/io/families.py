@@ -111,7 +111,7 @@ def load_family_file(ref: str):
         fam = frf_family_from_columns(read_frf_csv(csv_path), name=str(d.get("name", path.stem)),
                                       nominal_experiment=d.get("nominal_experiment"))
         return fam, {**info, "kind": "frf", "experiments": list(fam.labels or ())}
-    fam = family_from_dict(d, default_name=path.stem)
-    fam.validate(fam.samples(n_edge=6, n_interior=20))   # refuse an unstable interior plant up front
-    return fam, {**info, "kind": "parametric", "plant": d.get("plant"), "params": dict(fam.param_ranges),
-                 "nominal": fam.nominal_params, "delay_s": d.get("delay_s")}
+    par = family_from_dict(d, default_name=path.stem)
+    par.validate(par.samples(n_edge=6, n_interior=20))   # refuse an unstable interior plant up front
+    return par, {**info, "kind": "parametric", "plant": d.get("plant"), "params": dict(par.param_ranges),
+                 "nominal": par.nominal_params, "delay_s": d.get("delay_s")}

@@ -1,0 +1,70 @@
+"""The classical QFT problems of ``examples/``: each family TOML and spec TOML is designed
+(templates, bounds, loop shaping, prefilter) and the design passes the dense check over the family.
+
+Kept fast with coarse templates (40 points per box edge, no refinement) and a reduced ``fast``
+loop-shaping search; the check is the full one (600 frequencies, the family's edges and 100
+interior plants, the step responses)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.design import CheckGrid, Spec, bounds, loopshape, prefilter, templates, tf_coeffs
+from workbench.pipelines.io.families import load_family_file
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+NAMES = ("parametric_second_order", "integrator_tracking", "delay_first_order")
+
+
+def test_every_example_folder_has_its_files():
+    assert sorted(p.name for p in EXAMPLES.iterdir() if p.is_dir()) == sorted(NAMES)
+    for name in NAMES:
+        readme = (EXAMPLES / name / "README.md").read_text()
+        assert "Source" in readme and "workbench design" in readme
+
+
+def _design(name: str):
+    family, info = load_family_file(str(EXAMPLES / name / "family.toml"))
+    spec = Spec.from_toml(EXAMPLES / name / "spec.toml")
+    tpl = templates(family, spec.omegas_rad_s, n_edge=40, n_interior=20, max_refine=0)
+    bnd = bounds(tpl, spec)
+    shaped = loopshape(bnd, family, spec, structure="pi_lead", method="fast",
+                       fast_options={"n_init": 256, "n_starts": 4, "n_iter": 30})
+    pf = prefilter(family, shaped.G, spec, grid=CheckGrid.of(family, spec))
+    return family, spec, info, shaped, pf
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_an_example_is_designed_and_passes_the_check(name, tmp_path):
+    family, spec, info, shaped, pf = _design(name)
+    assert info["kind"] == "parametric"
+    assert shaped.check is not None and shaped.check.passed, [r.spec for r in shaped.check.failed()]
+    assert pf.check is not None and pf.check.passed, [(r.spec, r.value, r.limit) for r in pf.check.failed()]
+    rows = {r.spec for r in pf.check.rows if r.checked}
+    assert {"robust_stability", "sensitivity", "tracking", "closed_loop_stability", "step_envelope"} <= rows
+    if name == "delay_first_order":   # the delay is in the responses: the nominal phase falls by omega tau
+        w = np.array([1.0, 5.0])
+        rational = family.rational_polys({k: np.array([v]) for k, v in family.nominal_params.items()})
+        s = 1j * w
+        p_rat = np.polyval(rational[0][0], s) / np.polyval(rational[1][0], s)
+        tau = family.nominal_params["tau"]
+        np.testing.assert_allclose(family.nominal_response(w), p_rat * np.exp(-s * tau), rtol=1e-12)
+    # the designed G and F as a controller TOML pass `workbench design check` on the command line
+    (g_num, g_den), (f_num, f_den) = tf_coeffs(shaped.G), tf_coeffs(pf.F)
+    g = tmp_path / "controller.toml"
+    g.write_text(f"[G]\nnum = {g_num.tolist()}\nden = {g_den.tolist()}\n[F]\nnum = {f_num.tolist()}\n"
+                 f"den = {f_den.tolist()}\n")
+    r = subprocess.run([sys.executable, "-m", "workbench.pipelines", "--store", str(tmp_path / "store"), "design",
+                        "check", "--family", str(EXAMPLES / name / "family.toml"), "--spec",
+                        str(EXAMPLES / name / "spec.toml"), "--controller", str(g), "--json"],
+                       capture_output=True, text=True, timeout=600, env={**os.environ})
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["passed"] is True
