@@ -37,7 +37,7 @@ def _design(name: str):
     bnd = bounds(tpl, spec)
     shaped = loopshape(bnd, family, spec, structure="pi_lead", method="fast",
                        fast_options={"n_init": 256, "n_starts": 4, "n_iter": 30})
-    pf = prefilter(family, shaped.G, spec, grid=CheckGrid.of(family, spec))
+    pf = prefilter(family, shaped.G, spec, grid=CheckGrid.of(family, spec)) if spec.tracking is not None else None
     return family, spec, info, shaped, pf
 
 
@@ -47,9 +47,12 @@ def test_an_example_is_designed_and_passes_the_check(name, tmp_path):
     family, spec, info, shaped, pf = _design(name)
     assert info["kind"] == "parametric"
     assert shaped.check is not None and shaped.check.passed, [r.spec for r in shaped.check.failed()]
-    assert pf.check is not None and pf.check.passed, [(r.spec, r.value, r.limit) for r in pf.check.failed()]
-    rows = {r.spec for r in pf.check.rows if r.checked}
-    assert {"robust_stability", "sensitivity", "tracking", "closed_loop_stability", "step_envelope"} <= rows
+    final = pf.check if pf is not None else shaped.check      # G and F, or G alone (no tracking spec)
+    assert final is not None and final.passed, [(r.spec, r.value, r.limit) for r in final.failed()]
+    rows = {r.spec for r in final.rows if r.checked}
+    assert {"robust_stability", "sensitivity", "closed_loop_stability"} <= rows
+    if spec.tracking is not None:
+        assert {"tracking", "step_envelope"} <= rows
     if name == "delay_first_order":   # the delay is in the responses: the nominal phase falls by omega tau
         w = np.array([1.0, 5.0])
         rational = family.rational_polys({k: np.array([v]) for k, v in family.nominal_params.items()})
@@ -58,10 +61,13 @@ def test_an_example_is_designed_and_passes_the_check(name, tmp_path):
         tau = family.nominal_params["tau"]
         np.testing.assert_allclose(family.nominal_response(w), p_rat * np.exp(-s * tau), rtol=1e-12)
     # the designed G and F as a controller TOML pass `workbench design check` on the command line
-    (g_num, g_den), (f_num, f_den) = tf_coeffs(shaped.G), tf_coeffs(pf.F)
+    g_num, g_den = tf_coeffs(shaped.G)
+    text = f"[G]\nnum = {g_num.tolist()}\nden = {g_den.tolist()}\n"
+    if pf is not None:
+        f_num, f_den = tf_coeffs(pf.F)
+        text += f"[F]\nnum = {f_num.tolist()}\nden = {f_den.tolist()}\n"
     g = tmp_path / "controller.toml"
-    g.write_text(f"[G]\nnum = {g_num.tolist()}\nden = {g_den.tolist()}\n[F]\nnum = {f_num.tolist()}\n"
-                 f"den = {f_den.tolist()}\n")
+    g.write_text(text)
     r = subprocess.run([sys.executable, "-m", "workbench.pipelines", "--store", str(tmp_path / "store"), "design",
                         "check", "--family", str(EXAMPLES / name / "family.toml"), "--spec",
                         str(EXAMPLES / name / "spec.toml"), "--controller", str(g), "--json"],

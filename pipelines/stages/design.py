@@ -157,16 +157,19 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     tic = time.perf_counter()
     step("prefilter")
     grid = CheckGrid.of(family, spec)  # the family on the dense check grid, once for every check below
-    pf = prefilter(family, shaped.G, spec, seed=options.seed, grid=grid)
+    # a spec without tracking (regulation only) has no prefilter to design: G alone
+    pf = prefilter(family, shaped.G, spec, seed=options.seed, grid=grid) if spec.tracking is not None else None
     timings["prefilter_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     step("check")
     # the prefilter's own verification is the dense check of (G, F): not computed twice
-    report = pf.check if pf.check is not None else check(family, shaped.G, pf.F, spec, grid=grid)
+    F = pf.F if pf is not None else None
+    report = pf.check if pf is not None and pf.check is not None else check(family, shaped.G, F, spec, grid=grid)
     timings["check_s"] = time.perf_counter() - tic
-    return _artefacts(family, fam_info, spec, tpl, bnd, shaped.G, pf.F, report, grid, timings,
+    return _artefacts(family, fam_info, spec, tpl, bnd, shaped.G, F, report, grid, timings,
                       feedback_cost=(shaped.cost, shaped.hf_gain),
-                      structure_params={"G": shaped.structure_params(), "F": pf.structure_params()},
+                      structure_params={"G": shaped.structure_params(),
+                                        "F": pf.structure_params() if pf is not None else None},
                       structure=options.structure,
                       extra={"loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s,
                                            "rounds": shaped.rounds}})
