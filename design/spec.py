@@ -6,7 +6,8 @@ A spec is a frozen dataclass, validated on construction; :meth:`Spec.from_dict` 
 
     omegas_rad_s = [0.01, 0.1, 1, 10, 100]
     robust_stability_m = 1.4
-    sensitivity = 1.2                        # or { num = [...], den = [...] }
+    sensitivity = 1.2                        # or { num = [...], den = [...] }, { points = [[w, m], ...] },
+                                             # each optionally with its own omegas_rad_s = [...]
     ts_s = 0.01
     [tracking]
     settling_time_s = 1.5

@@ -253,3 +253,23 @@ def test_store_controller_returns_continuous_and_discrete_transfer_functions(tmp
         d2.write_json("controller", controller_dict(paper_g(), None, ts))
     c2 = store.controller(d2.id)
     assert c2.F is None and c2.F_discrete is None
+
+
+def test_an_frf_family_toml_names_its_csv_and_nominal_experiment(tmp_path):
+    w = np.geomspace(0.1, 10.0, 5)
+    rows = ["omega_rad_s,re_a,im_a,re_b,im_b"] + [
+        ",".join(repr(float(v)) for v in (om, (1 / (1j * om + 1)).real, (1 / (1j * om + 1)).imag,
+                                          (2 / (1j * om + 1)).real, (2 / (1j * om + 1)).imag)) for om in w]
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "r.csv").write_text("\n".join(rows) + "\n")
+    toml = tmp_path / "measured.toml"
+    toml.write_text('name = "m"\nfrf_csv = "data/r.csv"\nnominal_experiment = "b"\n')
+    fam, info = load_family_file(str(toml))
+    assert info["kind"] == "frf" and info["experiments"] == ["a", "b"]
+    np.testing.assert_allclose(fam.nominal_response(w), 2 / (1j * w + 1), rtol=1e-12)
+    key = info["family_sha256"]
+    (tmp_path / "data" / "r.csv").write_text("\n".join(rows[:-1]) + "\n")   # the CSV is part of the key
+    assert load_family_file(str(toml))[1]["family_sha256"] != key
+    toml.write_text('frf_csv = "data/r.csv"\nplant = "k/s"\n')
+    _one_line_error(runner.invoke(app, ["--store", str(tmp_path / "store"), "design", "new", str(toml)]),
+                    "plant is not allowed with frf_csv")
