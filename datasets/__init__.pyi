@@ -33,6 +33,7 @@ from .store import GcReport as GcReport
 from .store import RebuildReport as RebuildReport
 from .store import RemoveReport as RemoveReport
 from .store import Store as Store
+from .store import StoredController as StoredController
 from .store import VerifyReport as VerifyReport
 from .store import Version as Version
 
@@ -59,6 +60,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "SchemaVersionError",
     "Store",
+    "StoredController",
     "StoreError",
     "UnknownArtefactError",
     "UnknownIdError",
