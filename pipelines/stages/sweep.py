@@ -303,8 +303,14 @@ class _client:
         self.client: Any = None
 
     def __enter__(self) -> Any:
+        import logging
+
         from distributed import Client, LocalCluster
 
+        # Dask's scheduler and connections log at INFO through their own handler: keep them to
+        # warnings unless the user asked for debugging output (-vv)
+        root = logging.getLogger().getEffectiveLevel()
+        logging.getLogger("distributed").setLevel(root if root <= logging.DEBUG else max(root, logging.WARNING))
         o = self.options
         try:
             if o.scheduler is None:

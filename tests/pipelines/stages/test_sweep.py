@@ -218,3 +218,21 @@ def test_cli_sweep_json(cluster, tmp_path):
     assert allr[0]["runs"] == 4 and allr[0]["controller"] == "pid30"
     bad = CliRunner().invoke(app, ["--store", str(tmp_path / "store"), "sweep", str(tmp_path / "nope.toml")])
     assert bad.exit_code == 1
+
+
+def test_a_local_cluster_sweep_keeps_dask_quiet(tmp_path):
+    """The local cluster's scheduler runs in the CLI's process: its INFO chatter (connections,
+    workers) stays off stderr, which keeps the progress and the result readable."""
+    import os
+    import sys
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "quiet"\nsamples = 2\ncontrollers = ["pid30"]\n[[scenario]]\nname = "s"\nstiffness_n_per_m = 5e4\n'
+        'preload_n = 5000.0\nlevels_n = [5300.0]\nstep_duration_s = 1.0\nlead_s = 0.2\n'
+        '[params.air_fraction]\ndist = "uniform"\nlow = 0.001\nhigh = 0.02\n', encoding="utf-8")
+    out = subprocess.run([sys.executable, "-m", "workbench.pipelines", "--store", str(tmp_path / "store"), "sweep",
+                          str(path), "--workers", "1", "--json"], capture_output=True, text=True,
+                         env={**os.environ, "COLUMNS": "200"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "INFO" not in out.stderr and "Receive client connection" not in out.stderr, out.stderr[-2000:]
