@@ -28,6 +28,18 @@ import numpy as np
 from workbench.design.errors import SpecError
 
 
+def ordered_dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` summed in index order from 0, each product and each sum rounded on its own.
+
+    The controllers' arithmetic: the same on every CPU (BLAS picks its ``ddot`` kernel by CPU,
+    and some fuse multiply-adds or split the sum while others do not) and the same as the
+    compiled closed loop (:mod:`workbench.rig.closed_loop`), so the two give identical samples."""
+    acc = 0.0
+    for x, y in zip(a.tolist(), b.tolist(), strict=True):
+        acc += x * y
+    return acc
+
+
 @dataclass(frozen=True)
 class DiscreteFilter:
     """A discrete transfer function b(q^-1)/a(q^-1) at ``ts_s`` with a[0] = 1."""
@@ -180,13 +192,13 @@ class QftController:
         self._r = np.roll(self._r, 1)
         self._r[0] = r_n
         self._rf = np.roll(self._rf, 1)
-        self._rf[0] = float(np.dot(self._fb, self._r) - np.dot(self._fa[1:], self._rf[1:]))
+        self._rf[0] = ordered_dot(self._fb, self._r) - ordered_dot(self._fa[1:], self._rf[1:])
         self._e = np.roll(self._e, 1)
         self._e[0] = self._rf[0] - y_n
         self._u = np.roll(self._u, 1)
         self._v = np.roll(self._v, 1)
-        v = (float(np.dot(self._b, self._e)) - float(np.dot(self._a[1:], self._u[1:]))
-             + float(np.dot(self._c[1:], self._u[1:] - self._v[1:])))
+        v = (ordered_dot(self._b, self._e) - ordered_dot(self._a[1:], self._u[1:])
+             + ordered_dot(self._c[1:], self._u[1:] - self._v[1:]))
         u = min(max(v, self.duty_limits[0]), self.duty_limits[1])
         self.saturated = u != v
         self.duty_unsat = v

@@ -8,15 +8,15 @@ realisation (:class:`~workbench.rig.base.ExportsStateSpace`), the runner hands t
 samples, same noise (drawn from the rig's generator in the same order), same safety stop, events
 and rig state after.
 
-Every ``.`` product below is a chain of fused multiply-adds from 0 in index order, which is how
-numpy's ``dot`` sums short vectors here (OpenBLAS' Haswell kernels; checked in the tests), and
-each output is split into the groups its difference equation sums separately. So a direct-form
-realisation (the QFT controller's) gives the stepped path's numbers bit for bit; the PID, whose
-Python arithmetic is not a dot product, agrees to ~1e-14 of each channel's scale. This matters:
-the prefilter's poles sit near z = 1 (sum(a) ~ 2e-5 at Ts = 10 ms), where its direct form turns a
-one-ulp change of the summation order into ~1e-8 N of prefilter output and, summed in plain
-order, ~6e-9 of the pressure's scale over a 20 s ladder. With a BLAS that sums otherwise the
-agreement is that of rounding.
+Every ``.`` product below is summed in index order from 0 with each product and each sum
+rounded on its own (no fused multiply-add), which is how the stepped controllers sum theirs
+(``workbench.design.discrete.ordered_dot``: never BLAS, whose ``ddot`` kernel and its rounding
+depend on the CPU), and each output is split into the groups its difference equation sums
+separately. So a direct-form realisation (the QFT controller's) gives the stepped path's numbers
+bit for bit on any machine; the PID, whose Python arithmetic is not a dot product, agrees to
+~1e-14 of each channel's scale. This matters: the prefilter's poles sit near z = 1 (sum(a) ~ 2e-5
+at Ts = 10 ms), where its direct form turns a one-ulp change of the summation order into ~1e-8 N
+of prefilter output and ~6e-9 of the pressure's scale over a 20 s ladder.
 
 Each period ``k`` the kernel does what the stepped runner does, in the same order::
 
@@ -52,10 +52,6 @@ from typing import Any
 
 import numba as nb
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
 from workbench.rig import model
 from workbench.rig.base import (
@@ -225,24 +221,12 @@ class PlantSnapshot:
 
 # --- the kernel ---------------------------------------------------------------------------------
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c with one rounding (LLVM's ``llvm.fma.f64``)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
-        return builder.call(fn, args)
-
-    return sig, codegen
-
-
 @nb.njit(cache=True, inline="always")
 def _dot(row, x, acc):
-    # acc + row . x as a chain of fused multiply-adds in index order (numpy's dot of short vectors)
+    # acc + row . x in index order, each product and sum rounded on its own (no FMA): the
+    # arithmetic of the stepped controllers (workbench.design.discrete.ordered_dot) on any CPU
     for i in range(x.shape[0]):
-        acc = _fma(row[i], x[i], acc)
+        acc = acc + row[i] * x[i]
     return acc
 
 
@@ -274,9 +258,9 @@ def _run_one(x, P, n_sub, dt, ts, r, n, u0, delay, rig_lo, rig_hi, z, sigma, qua
     for k in range(n):
         rk = r[k]
         # prefilter
-        rf = _dot(fc[0], xf, _fma(fd, rk, 0.0)) - _dot(fc[1], xf, 0.0)
+        rf = _dot(fc[0], xf, fd * rk) - _dot(fc[1], xf, 0.0)
         for j in range(nf):
-            xfn[j] = _dot(fa[j], xf, _fma(fb[j], rk, 0.0)) + fe[j] * rf
+            xfn[j] = _dot(fa[j], xf, fb[j] * rk) + fe[j] * rf
         for j in range(nf):
             xf[j] = xfn[j]
         # controller, saturation, anti-windup

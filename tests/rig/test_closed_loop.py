@@ -221,15 +221,21 @@ def test_state_space_mapping_is_declared_and_rejected_by_name():
         ControllerStateSpace.from_mapping({**CONTROLLERS["pid75"]().to_state_space(), "ts_s": -1.0})
 
 
-def test_kernel_products_sum_like_numpys_dot():
-    """The QFT's bit-identity rests on this: numpy's dot of short vectors is the FMA chain from 0."""
+def test_kernel_products_sum_like_the_stepped_controllers():
+    """The QFT's bit-identity rests on this: the kernel's products are summed exactly as the
+    stepped controllers sum theirs (in index order, no fused multiply-add, no BLAS), so it holds
+    on every CPU; and that order is plain IEEE arithmetic, a Python loop over floats."""
+    from workbench.design.discrete import ordered_dot
     from workbench.rig.closed_loop import _dot
 
     rng = np.random.default_rng(0)
     for n in range(1, 10):
         for _ in range(200):
             row, x = rng.standard_normal(n), rng.standard_normal(n) * 1e3
-            assert _dot(row, x, 0.0) == float(np.dot(row, x))
+            acc = 0.0
+            for a, b in zip(row.tolist(), x.tolist(), strict=True):
+                acc = acc + a * b
+            assert _dot(row, x, 0.0) == ordered_dot(row, x) == acc
 
 
 def test_a_given_supervisor_records_the_compiled_run():
