@@ -15,7 +15,8 @@ built-in ``paper`` sweep (Sobol, seed 0):
 
 ``os.getloadavg()`` is recorded before and after each section (the machine may be shared: a
 speed-up measured under load says little). Writes ``benchmarks/results/sweep.json``.
-Run: ``python benchmarks/sweep.py [--samples-cpu 8] [--samples-dask 24] [--chunk 4]``.
+``--paper-store STORE`` also times the built-in ``paper`` sweep (``paper_sweep_wall_s``).
+Run: ``python benchmarks/sweep.py [--samples-cpu 8] [--samples-dask 96] [--chunk 8] [--paper-store STORE]``.
 """
 
 from __future__ import annotations
@@ -104,11 +105,36 @@ def dask_wall(n_workers: int, n: int, chunk: int) -> dict:
             "worker_first_chunk_s": first}
 
 
+def paper_sweep_wall(store: Path) -> dict:
+    """Wall time of the built-in ``paper`` sweep, a subprocess of the installed command."""
+    import shutil
+    import subprocess
+
+    exe = Path(sys.executable).with_name("workbench")
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / "store"
+        shutil.copytree(store, copy, ignore=shutil.ignore_patterns("sweep-chunks", "reports"))
+        load0 = os.getloadavg()
+        t0 = time.perf_counter()
+        out = subprocess.run([str(exe), "--store", str(copy), "-q", "sweep", "paper", "--force", "--json"],
+                             capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if out.returncode != 0:
+            raise SystemExit(f"workbench sweep paper failed:\n{out.stderr[-3000:]}")
+        doc = json.loads(out.stdout)
+    runs = sum(r["runs"] for r in doc["pass_rates"] if r["spec"] == "all")
+    return {"wall_s": wall, "runs": runs, "runs_per_wall_s": runs / wall, "loadavg_before": load0,
+            "loadavg_after": os.getloadavg(), "sweep_id": doc["id"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples-cpu", type=int, default=8)
-    ap.add_argument("--samples-dask", type=int, default=24)
-    ap.add_argument("--chunk", type=int, default=4)
+    ap.add_argument("--samples-dask", type=int, default=96)
+    ap.add_argument("--chunk", type=int, default=8)
+    ap.add_argument("--paper-store", type=Path, default=None, metavar="STORE",
+                    help="also time `workbench sweep paper` (1000 samples x 4 controllers) on a copy of STORE, "
+                         "which must hold a design (`workbench run`); the copy has no chunk cache")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out: dict = {"what": "closed-loop runs of the paper's 20 s ladder per CPU second, and the Dask speed-up "
@@ -125,9 +151,9 @@ def main() -> None:
         print(json.dumps(res[k], indent=1), file=sys.stderr)
     out["speedup"] = {"one_worker": res[1], "two_workers": res[2],
                       "speedup_1_to_2": res[1]["wall_s"] / res[2]["wall_s"], "goal": 1.8}
-    out["paper_sweep_wall_s"] = None
-    out["notes"] = ["The built-in `paper` sweep (1000 samples x 4 controllers, needs a design in the store) "
-                    "was not timed here; time it with `workbench sweep paper` on a store with a design.",
+    out["paper_sweep_wall_s"] = paper_sweep_wall(args.paper_store) if args.paper_store else None
+    out["notes"] = ["paper_sweep_wall_s: `workbench sweep paper --force` on a copy of --paper-store without its "
+                    "chunk cache (a LocalCluster of one worker per core); null when --paper-store is not given.",
                     "Load averages are os.getloadavg() on a 2-core machine shared with other jobs: a speed-up "
                     "under a load above the core count is not the code's."]
     OUT.parent.mkdir(parents=True, exist_ok=True)
