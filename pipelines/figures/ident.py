@@ -37,27 +37,11 @@ def plot_fit(model: ProcessModel, u: np.ndarray, y: np.ndarray, *, record: int =
     y = np.asarray(y, dtype=float)
     t = np.arange(y.size) * model.ts_s
     y_hat = model.simulate(u, x0="fit" if model.initial == "estimate" else "zero", record=record)
-    fig = plt.figure(figsize=(9, 7.5))
-    gs = fig.add_gridspec(3, 2, height_ratios=[2.4, 1.0, 1.4])
-    ax1 = fig.add_subplot(gs[0, :])
-    ax2 = fig.add_subplot(gs[1, :], sharex=ax1)
-    ax3 = fig.add_subplot(gs[2, 0])
-    ax4 = fig.add_subplot(gs[2, 1])
-    ax1.plot(t, y, lw=0.8, label="measured")
-    ax1.plot(t, y_hat, lw=0.8, label=f"{model.structure} simulation")
     fit = 100 * (1 - np.linalg.norm(y - y_hat) / np.linalg.norm(y - y.mean()))
-    ax1.set_ylabel(y_label)
-    ax1.legend(loc="best", fontsize=8)
-    ax1.set_title(title or f"{model.label or model.structure}: fit {fit:.1f} % (initial state {model.initial})")
-    ax1.grid(True, alpha=0.3)
-    ax2.plot(t, y - y_hat, lw=0.6, color="k")
-    ax2.set_ylabel("residual")
-    ax2.set_xlabel("time [s]")
-    ax2.grid(True, alpha=0.3)
     res = model.record_residuals[record] if len(model.record_residuals) > record else model.residual
-    _resid_panels(ax3, ax4, res, model.ts_s)
-    fig.tight_layout()
-    return fig
+    return _fit_figure(t, y, y_hat, res, model.ts_s, measured="measured", simulated=f"{model.structure} simulation",
+                       y_label=y_label,
+                       title=title or f"{model.label or model.structure}: fit {fit:.1f} % (initial state {model.initial})")
 
 
 def plot_compare(model: ProcessModel, t_s: np.ndarray, y: np.ndarray, y_sim: np.ndarray, res, fit_percent: float,
@@ -68,24 +52,33 @@ def plot_compare(model: ProcessModel, t_s: np.ndarray, y: np.ndarray, y_sim: np.
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(y, dtype=float)
     y_sim = np.asarray(y_sim, dtype=float)
+    return _fit_figure(t, y, y_sim, res, model.ts_s, measured=f"measured ({part})",
+                       simulated=f"{model.structure} simulation", y_label=y_label,
+                       title=title or f"{model.label or model.structure} on the {part} data: fit {fit_percent:.1f} % "
+                                      "(NRMSE, simulated, initial state estimated)")
+
+
+def _fit_figure(t: np.ndarray, y: np.ndarray, y_model: np.ndarray, res, ts_s: float, *, measured: str,
+                simulated: str, y_label: str, title: str) -> Figure:
+    """The measured output against the model's, the residual, and the residual tests (MATLAB
+    ``resid``) below them: the layout :func:`plot_fit` and :func:`plot_compare` share."""
     fig = plt.figure(figsize=(9, 7.5))
     gs = fig.add_gridspec(3, 2, height_ratios=[2.4, 1.0, 1.4])
     ax1 = fig.add_subplot(gs[0, :])
     ax2 = fig.add_subplot(gs[1, :], sharex=ax1)
     ax3 = fig.add_subplot(gs[2, 0])
     ax4 = fig.add_subplot(gs[2, 1])
-    ax1.plot(t, y, lw=0.8, label=f"measured ({part})")
-    ax1.plot(t, y_sim, lw=0.8, label=f"{model.structure} simulation")
+    ax1.plot(t, y, lw=0.8, label=measured)
+    ax1.plot(t, y_model, lw=0.8, label=simulated)
     ax1.set_ylabel(y_label)
     ax1.legend(loc="best", fontsize=8)
-    ax1.set_title(title or f"{model.label or model.structure} on the {part} data: fit {fit_percent:.1f} % "
-                           "(NRMSE, simulated, initial state estimated)")
+    ax1.set_title(title)
     ax1.grid(True, alpha=0.3)
-    ax2.plot(t, y - y_sim, lw=0.6, color="k")
+    ax2.plot(t, y - y_model, lw=0.6, color="k")
     ax2.set_ylabel("residual")
     ax2.set_xlabel("time [s]")
     ax2.grid(True, alpha=0.3)
-    _resid_panels(ax3, ax4, res, model.ts_s)
+    _resid_panels(ax3, ax4, res, ts_s)
     fig.tight_layout()
     return fig
 

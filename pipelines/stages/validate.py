@@ -158,40 +158,37 @@ def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: 
     carries its own spec."""
     from workbench.pipelines.config.controller import controller_file_key, is_controller_file
 
-    scenarios_ref = options.scenarios
-    if is_controller_file(design_ref):
+    from_file = is_controller_file(design_ref)
+    inputs: list[str]
+    if from_file:
         from workbench.pipelines.stages.design import spec_key
 
         spec_ref = spec_ref or "paper"
-        file_key = {**controller_file_key(design_ref), **spec_key(spec_ref)}
-        scenarios = load_scenarios(scenarios_ref)
-        base_params = load_rig_params("")
-        params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
-                  "rig_params": base_params.digest(), **file_key}
-        with steps(progress_factory, "validate") as step:
-            return execute(store, STAGE_DEF, params, [],
-                           lambda: _compute(store, design_ref, scenarios, options, base_params, params,
-                                            progress_factory, step,
-                                            source=_FileDesign(design_ref, spec_ref, base_params.ts_s)),
-                           force=force)
-    if spec_ref is not None:
-        raise PipelineError("--spec goes with a controller TOML; a design version carries its own spec")
-    design_id = store.resolve(design_ref)
-    info = store.show(design_id)
-    if info["stage"] != "design" or "controller.json" not in {a["name"] for a in info["artefacts"]}:
-        raise PipelineError(f"{design_id} is a {info['stage']} version; validate takes a design version "
-                            "(one with a controller.json) or a controller TOML")
+        design_id, inputs = design_ref, []
+        extra = {**controller_file_key(design_ref), **spec_key(spec_ref)}
+    else:
+        if spec_ref is not None:
+            raise PipelineError("--spec goes with a controller TOML; a design version carries its own spec")
+        design_id = store.resolve(design_ref)
+        info = store.show(design_id)
+        if info["stage"] != "design" or "controller.json" not in {a["name"] for a in info["artefacts"]}:
+            raise PipelineError(f"{design_id} is a {info['stage']} version; validate takes a design version "
+                                "(one with a controller.json) or a controller TOML")
+        inputs, extra = [design_id], {}
     scenarios = load_scenarios(options.scenarios)
     base_params = load_rig_params("")
     params = {"scenarios": scenarios_params(scenarios), "baselines": list(options.baselines),
-              "rig_params": base_params.digest()}
+              "rig_params": base_params.digest(), **extra}
+
+    def compute(step: StepFn) -> Artefacts:
+        source = _FileDesign(design_ref, spec_ref or "paper", base_params.ts_s) if from_file else None
+        return _compute(store, design_id, scenarios, options, base_params, params, progress_factory, step,
+                        source=source)
+
     # each closed-loop run has its own progress line; then one line per step after them: the
     # metrics, the figures and the recording written
     with steps(progress_factory, "validate") as step:
-        return execute(store, STAGE_DEF, params, [design_id],
-                       lambda: _compute(store, design_id, scenarios, options, base_params, params, progress_factory,
-                                        step),
-                       force=force)
+        return execute(store, STAGE_DEF, params, inputs, lambda: compute(step), force=force)
 
 
 class _FileDesign:

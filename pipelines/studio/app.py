@@ -83,10 +83,8 @@ class SaveRequest(ProblemRef):
     F: TransferFunction | None = None
 
 
-class ResponsesRequest(ProblemRef):
-    G: TransferFunction
-    F: TransferFunction | None = None
-    n_omega: int = Field(600, ge=50, le=5000)
+class ResponsesRequest(CheckRequest):
+    """The dense check's request: the responses endpoint answers with the check and its curves."""
 
 
 class ShapeRequest(ProblemRef):

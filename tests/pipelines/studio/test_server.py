@@ -60,6 +60,14 @@ def _cli(root, *args):
     return res
 
 
+def _drag(page, at: dict, dx: float, dy: float) -> None:
+    """Press the mouse at the page pixel ``at`` ({"x", "y"}), move it by (dx, dy) in steps, release."""
+    page.mouse.move(at["x"], at["y"])
+    page.mouse.down()
+    page.mouse.move(at["x"] + dx, at["y"] + dy, steps=6)
+    page.mouse.up()
+
+
 def _readouts_match_python(page, base: str, token: str, g: list[dict]) -> int:
     """The page's readouts against the server's Python computation for ``g`` (within 0.01 dB);
     how many margins were compared."""
@@ -145,22 +153,14 @@ def test_the_shaping_and_store_views_in_chromium(server):
             # drag another zero sideways in the pole-zero view: its corner moves, the readouts follow
             jz = next(i for i, e in enumerate(g) if e["kind"] == "real_zero" and i != iz)
             before = page.evaluate("window.studio.state.G")[jz]["w"]
-            p = page.evaluate(f"window.studio.pzPixel('G', {jz})")
-            page.mouse.move(p["x"], p["y"])
-            page.mouse.down()
-            page.mouse.move(p["x"] + 40, p["y"] + 25, steps=6)
-            page.mouse.up()
+            _drag(page, page.evaluate(f"window.studio.pzPixel('G', {jz})"), 40, 25)
             dragged = page.evaluate("window.studio.effectiveG()")
             assert dragged[jz]["kind"] == "real_zero" and dragged[jz]["w"] > before * 1.2
             assert _readouts_match_python(page, base, token, dragged) >= 9
             # drag a pole's marker along the loop on the Nichols chart: its corner goes where the loop is
             ip = next(i for i, e in enumerate(g) if e["kind"] == "real_pole")
             before = page.evaluate("window.studio.state.G")[ip]["w"]
-            p = page.evaluate(f"window.studio.elementPixel({ip})")
-            page.mouse.move(p["x"], p["y"])
-            page.mouse.down()
-            page.mouse.move(p["x"] + 5, p["y"] + 40, steps=6)
-            page.mouse.up()
+            _drag(page, page.evaluate(f"window.studio.elementPixel({ip})"), 5, 40)
             dragged = page.evaluate("window.studio.effectiveG()")
             assert dragged[ip]["kind"] == "real_pole" and dragged[ip]["w"] > before * 1.05
             assert page.evaluate("window.studio.state.offsetDb") == offset_db  # not a gain drag, not a zoom
