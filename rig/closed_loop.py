@@ -66,7 +66,8 @@ from workbench.rig.base import (
 from workbench.rig.params import RigParams
 from workbench.rig.safety import SafetyLimits, SafetySupervisor
 
-__all__ = ["ControllerStateSpace", "PlantSnapshot", "LoopCase", "run_compiled", "run_closed_loop_batch"]
+__all__ = ["ControllerStateSpace", "PlantSnapshot", "LoopCase", "feedforward", "run_compiled",
+           "run_closed_loop_batch"]
 
 log = logging.getLogger(__name__)
 
@@ -188,6 +189,23 @@ class ControllerStateSpace:
         xf = self.f_x0 * r0_n
         x = self.x0[:, 0] * r0_n + self.x0[:, 1] * y0_n + self.x0[:, 2] * u0c
         return xf, x
+
+
+#: Duty bound of :func:`feedforward` (finite, as the fields must be; the rig clips to its own limits).
+_FEEDFORWARD_DUTY_BOUND = 1e300
+
+
+def feedforward(ts_s: float) -> ControllerStateSpace:
+    """The "controller" of an open-loop run: no states, its duty is the set-point input itself
+    (F = 1, v = r_f exactly, no saturation of its own), so ``run_compiled(sup, feedforward(ts),
+    duty, ...)`` holds ``duty[k]`` over period k, as stepping ``sup.step(duty[k])`` does (the rig
+    clips to its duty limits in both)."""
+    return ControllerStateSpace(
+        ts_s=ts_s, duty_min=-_FEEDFORWARD_DUTY_BOUND, duty_max=_FEEDFORWARD_DUTY_BOUND,
+        f_a=np.zeros((0, 0)), f_b=np.zeros(0), f_c=np.zeros((2, 0)), f_d=1.0, f_e=np.zeros(0), f_x0=np.zeros(0),
+        a=np.zeros((0, 0)), b=np.zeros((0, 3)), c=np.zeros((3, 0)), d=np.array([1.0, 0.0, 0.0]), b_v=np.zeros(0),
+        b_u=np.zeros(0), b_aw=np.zeros(0), x0=np.zeros((0, 3)), hold=np.zeros(0, dtype=bool), x_min=np.zeros(0),
+        x_max=np.zeros(0))
 
 
 def as_state_space(controller: ControllerStateSpace | ExportsStateSpace) -> ControllerStateSpace:

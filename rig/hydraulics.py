@@ -55,7 +55,7 @@ from workbench.rig.params import RigParams
 __all__ = [
     "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "VOLUME_FLOOR_FRACTION", "beta_eff", "oil_bulk_modulus_pa", "chamber_volumes", "contact_force",
     "end_stop_force", "orifice", "piston_acceleration", "rig_contact_force", "rk4_steps", "smooth_pos",
-    "stribeck_friction",
+    "stribeck_friction", "stribeck_friction_tanh",
 ]
 
 #: Order of the rig parameter vector the kernels read (all fields of RigParams).
@@ -130,8 +130,14 @@ def beta_eff(p, beta, alpha, npoly, patm):
 @nb.njit(cache=True, inline="always")
 def stribeck_friction(v, f_coulomb, f_breakaway, v_stribeck, v_reg, viscous):
     """``[F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v/v_ε) + σ v`` (force or torque, unit of the inputs)."""
+    return stribeck_friction_tanh(v, math.tanh(v / v_reg), f_coulomb, f_breakaway, v_stribeck, viscous)
+
+
+@nb.njit(cache=True, inline="always")
+def stribeck_friction_tanh(v, tanh_v, f_coulomb, f_breakaway, v_stribeck, viscous):
+    """:func:`stribeck_friction` with ``tanh(v/v_ε)`` given (a caller that needs it too computes it once)."""
     vr = v / v_stribeck
-    return (f_coulomb + (f_breakaway - f_coulomb) * math.exp(-vr * vr)) * math.tanh(v / v_reg) + viscous * v
+    return (f_coulomb + (f_breakaway - f_coulomb) * math.exp(-vr * vr)) * tanh_v + viscous * v
 
 
 @nb.njit(cache=True, inline="always")

@@ -101,7 +101,7 @@ def _unsat_reader(controller: Controller) -> Callable[[float], float]:
 
 def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
                   supervisor_limits: SafetyLimits | Mapping | None = None,
-                  progress: ProgressCallback | None = None) -> Recording:
+                  progress: ProgressCallback | None = None, compiled: bool | None = None) -> Recording:
     """Start ``rig`` at ``preload_n`` (N) and hold each ``duty[i]`` for one period.
 
     Parameters
@@ -119,7 +119,14 @@ def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
         Run behind a :class:`SafetySupervisor` with these limits; a breach ends the run (see the
         module doc: the recording is returned with ``aborted`` set).
     progress : callable (k, n), optional
-        Called about 200 times over the run and at the end.
+        Called about 200 times over the run and at the end (once, at the end, when compiled).
+    compiled : bool, optional
+        Behind a supervisor, run the whole sequence in one numba kernel (the compiled closed loop
+        of :mod:`workbench.rig.closed_loop` with :func:`~workbench.rig.closed_loop.feedforward`,
+        which passes the duty through: the same samples, noise, safety stop and events as
+        stepping). ``None`` (default) does so whenever the supervised rig supports it
+        (:class:`~workbench.rig.base.SupportsCompiledLoop`) and the supervisor has no watchdog;
+        ``False`` steps sample by sample.
 
     Returns
     -------
@@ -139,6 +146,18 @@ def run_open_loop(rig: Rig, duty: np.ndarray, *, preload_n: float,
             progress(n, n)
         return rec
     sup = _supervise(rig, supervisor_limits)
+    if (compiled is not False and n and sup.limits.watchdog_s is None and sup.tripped is None
+            and isinstance(sup.rig, SupportsCompiledLoop)):
+        # the whole run behind the supervisor in one kernel call: the compiled closed loop with a
+        # controller that passes the duty through (same samples, noise, safety stop and events)
+        from workbench.rig.closed_loop import feedforward, run_compiled
+
+        rec = run_compiled(sup, feedforward(sup.ts_s), duty, preload_n=preload_n)
+        if progress is not None:
+            progress(len(rec) - 1, n)
+        cols = {name: values for name, values in rec.columns.items() if name not in ("setpoint_n", "duty_unsat")}
+        return Recording(columns=cols, events=rec.events, aborted=rec.aborted, n_late=rec.n_late,
+                         n_missing=rec.n_missing)
     samples: list[Sample] = []
     aborted: str | None = None
     extra_events: list[dict] = []

@@ -50,7 +50,7 @@ from workbench.rig.hydraulics import (
     rig_contact_force,
     rk4_steps,
     smooth_pos,
-    stribeck_friction,
+    stribeck_friction_tanh,
 )
 from workbench.rig.params import RigParams
 
@@ -127,7 +127,7 @@ def rhs(x, u, P, dx):
     # motor: Coulomb + Stribeck + viscous (the law of the seals) plus the pump's pressure-proportional loss
     dpl = pA - pB
     tw = math.tanh(w / P[_WE])
-    tf = (stribeck_friction(w, P[_TC], P[_TS], P[_WS], P[_WE], P[_BM])
+    tf = (stribeck_friction_tanh(w, tw, P[_TC], P[_TS], P[_WS], P[_BM])
           + P[_CHM] * P[_DP] * abs(dpl) * tw)
     di = (vm - P[_R] * i - P[_KE] * w) / P[_L]
     dw = (P[_KT] * i - P[_DP] * dpl - tf) / P[_J]
@@ -135,16 +135,23 @@ def rhs(x, u, P, dx):
     pT = P[_PT]
     ptr = P[_PTR]
     wp = P[_WPOS]
-    qcv_a = P[_KCV] * smooth_pos(pT - P[_PCV] - pA, wp) / math.sqrt(math.sqrt((pT - pA) ** 2 + ptr * ptr))
-    qcv_b = P[_KCV] * smooth_pos(pT - P[_PCV] - pB, wp) / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
+    # a closed valve (pos(.) = 0, the usual case) passes exactly 0: its square roots are skipped
+    qcv_a = 0.0
+    open_a = smooth_pos(pT - P[_PCV] - pA, wp)
+    if open_a != 0.0:
+        qcv_a = P[_KCV] * open_a / math.sqrt(math.sqrt((pT - pA) ** 2 + ptr * ptr))
+    qcv_b = 0.0
+    open_b = smooth_pos(pT - P[_PCV] - pB, wp)
+    if open_b != 0.0:
+        qcv_b = P[_KCV] * open_b / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
     s_b = smooth_pos(pA - pB - P[_PPO], wp) / P[_DPPO]
     if s_b > 1.0:
         s_b = 1.0
     s_a = smooth_pos(pB - pA - P[_PPO], wp) / P[_DPPO]
     if s_a > 1.0:
         s_a = 1.0
-    qpo_a = P[_KPO] * s_a * orifice(pA - pT, ptr)
-    qpo_b = P[_KPO] * s_b * orifice(pB - pT, ptr)
+    qpo_a = P[_KPO] * s_a * orifice(pA - pT, ptr) if s_a != 0.0 else 0.0
+    qpo_b = P[_KPO] * s_b * orifice(pB - pT, ptr) if s_b != 0.0 else 0.0
     qrv_a = P[_KRV] * smooth_pos(pA - P[_PRV], wp)
     qrv_b = P[_KRV] * smooth_pos(pB - P[_PRV], wp)
     # chambers

@@ -252,3 +252,52 @@ def test_a_given_supervisor_records_the_compiled_run():
     assert sups[0].breach_sample == sups[1].breach_sample and sups[1].tripped is not None
     for name in recs[0].columns:
         np.testing.assert_array_equal(recs[1][name], recs[0][name], err_msg=name)
+
+
+# --- the open loop behind a supervisor runs in the same kernel (feedforward "controller") ---------
+
+def _open_both(duty, limits, *, seed=7, noise=True):
+    from workbench.rig.loop import run_open_loop
+
+    rigs, recs = [], []
+    for compiled in (False, True):
+        rig = SimulatedRig(P30, seed=seed, noise=noise)
+        recs.append(run_open_loop(rig, duty, preload_n=PRELOAD, supervisor_limits=limits, compiled=compiled))
+        rigs.append(rig)
+    return recs, rigs
+
+
+def test_supervised_open_loop_is_compiled_and_equals_stepping():
+    from workbench.rig.signals import prbs
+
+    duty = prbs(7, amplitude=0.5, bit_period_s=0.1, n_periods=1, offset=0.45, limits=None)
+    duty = np.r_[duty, np.full(50, 3.0), np.full(50, -3.0)]   # beyond the rig's duty limits too
+    (a, b), rigs = _open_both(duty, {"force_max_n": 1e6})
+    assert a.aborted is None and len(a) == len(duty) + 1
+    assert "setpoint_n" not in b.columns and "duty_unsat" not in b.columns
+    _assert_same(a, b, rigs, exact=True)
+    assert b["duty"].max() == P30.duty_max and b["duty"].min() == P30.duty_min
+
+
+def test_supervised_open_loop_safety_stop_is_the_same():
+    duty = np.r_[np.full(100, 0.45), np.full(400, 1.0)]
+    for limits, reason in (({"force_max_n": 5800.0}, "force_limit"), ({"pressure_max_pa": 5.0e6}, "pressure_limit"),
+                           ({"force_max_n": 4000.0}, "force_limit")):
+        (a, b), rigs = _open_both(duty, limits)
+        assert a.aborted == reason and len(a) < len(duty), (limits, a.aborted)
+        assert [e["kind"] for e in b.events] == [reason, "safe_stop"] and b["duty"][-1] == 0.0
+        _assert_same(a, b, rigs, exact=True)
+
+
+def test_supervised_open_loop_dispatch():
+    """A watchdog (wall clock) or a rig without the compiled loop steps; the result is the same."""
+    from workbench.rig.loop import run_open_loop
+
+    duty = np.full(30, 0.5)
+    ref = run_open_loop(LinearRig(1e4, 0.1, 0.01, seed=2), duty, preload_n=PRELOAD, supervisor_limits={},
+                        compiled=False)
+    rec = run_open_loop(LinearRig(1e4, 0.1, 0.01, seed=2), duty, preload_n=PRELOAD, supervisor_limits={})
+    np.testing.assert_array_equal(rec["force_n"], ref["force_n"])
+    wd = run_open_loop(SimulatedRig(P30, seed=3), duty, preload_n=PRELOAD, supervisor_limits={"watchdog_s": 60.0})
+    ref = run_open_loop(SimulatedRig(P30, seed=3), duty, preload_n=PRELOAD, supervisor_limits={}, compiled=False)
+    np.testing.assert_array_equal(wd["force_n"], ref["force_n"])
