@@ -102,7 +102,7 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
               min_decay_rate_1_s: float | None = None,
               fast_options: dict[str, Any] | None = None,
               progress: Callable[[str, float], None] | None = None,
-              start: ShapeParams | None = None) -> LoopshapeResult:
+              start: ShapeParams | None = None, workers: int = 1) -> LoopshapeResult:
     """Find the least-cost controller of ``structure`` meeting every bound; verify it with
     :func:`check` (prefilter-free form of tracking) and repeat with added frequencies if needed.
 
@@ -122,6 +122,8 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
     settling time (4.95 / 1.5 s = 3.3 1/s for the paper: the smallest value found for which the
     prefilter then meets the step envelope, 1.5 s settling and 10 % overshoot over the box), else 0.
     Pass 0.0 for the pure frequency-domain QFT design.
+    ``workers``: processes for the Nelder-Mead starts of ``sobol_nm`` (forked, see
+    :mod:`workbench.design._starts`; the result is the same for any number).
     ``progress(step, fraction)``, if given, is called as the work goes: ``step`` is
     ``"extra bounds"``, ``"round N: search"`` (``fraction`` of that search done: the Sobol sample
     and each Nelder-Mead start of ``sobol_nm``, the generations of ``fast`` and ``de``) or
@@ -138,7 +140,7 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
         raise SpecError("method", method, f"one of {', '.join(SEARCHES)}")
     fast_options = dict(fast_options or {})
     _check_fast_options(fast_options)
-    options = {"sobol_nm": {"n_init": n_init, "n_starts": n_starts, "maxfev": maxfev},
+    options = {"sobol_nm": {"n_init": n_init, "n_starts": n_starts, "maxfev": maxfev, "workers": workers},
                "fast": fast_options, "de": dict(de_options or {})}[method]
     search = SEARCHES[method]
     t0 = time.perf_counter()

@@ -25,6 +25,7 @@ from scipy.stats import qmc
 
 from workbench.design import timeresp
 from workbench.design._check import CheckGrid, CheckReport, check, step_response, tf_coeffs
+from workbench.design._starts import run_starts
 from workbench.design.errors import DesignError, SpecError
 from workbench.design.family import PlantFamily
 from workbench.design.spec import Spec
@@ -106,16 +107,25 @@ def _build(x: np.ndarray, n_z: int, n_p: int, n_c: int):
     return num, den, rz, rp, cp
 
 
+def _nelder_mead(objective, x0: np.ndarray, maxfev: int) -> tuple[np.ndarray, float]:
+    """One start of the prefilter search: (end point, objective there)."""
+    res = optimize.minimize(objective, x0, method="Nelder-Mead", options={"maxfev": maxfev, "xatol": 1e-5,
+                                                                          "fatol": 1e-12})
+    return res.x, float(res.fun)
+
+
 def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n_real_zeros: int = 1, n_real_poles: int = 1,
               n_complex_poles: int = 1, seed: int = 0, n_init: int = 256, n_starts: int = 3,
               maxfev: int = 800, n_omega: int = 300, n_time_plants: int = 40, n_t: int = 1500,
               time_weight: float = 1e4, band_margin_db: float = 0.1,
-              verify: bool = True, grid: CheckGrid | None = None) -> PrefilterResult:
+              verify: bool = True, grid: CheckGrid | None = None, workers: int = 1) -> PrefilterResult:
     """Design the prefilter for ``G`` over ``family`` (see the module docstring).
 
     ``band_margin_db`` keeps |F| that far inside the band (the dense check uses more plants);
     ``time_weight`` weighs the step-response terms against the band violation. ``grid``: the
     family on the check grid (:meth:`CheckGrid.of`) for the verification, if already computed.
+    ``workers``: processes for the Nelder-Mead starts (:mod:`workbench.design._starts`; the
+    result is the same for any number).
     Raises :class:`SpecError` when the spec has no tracking part, :class:`DesignError` when the
     relative degree of F would be < 1.
     """
@@ -184,11 +194,11 @@ def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n
     f = np.array([objective(x) for x in xs])
     order = np.argsort(f)
     best_x, best_f = xs[order[0]], f[order[0]]
-    for i in order[:n_starts]:
-        res = optimize.minimize(objective, xs[i], method="Nelder-Mead",
-                                options={"maxfev": maxfev, "xatol": 1e-5, "fatol": 1e-12})
-        if res.fun < best_f:
-            best_x, best_f = np.clip(res.x, lo, hi), float(res.fun)
+    # the starts side by side in `workers` processes, reduced in their order (the same result)
+    for x_end, f_end in run_starts(_nelder_mead, objective, [(xs[i], maxfev) for i in order[:n_starts]],
+                                   workers=workers):
+        if f_end < best_f:
+            best_x, best_f = np.clip(x_end, lo, hi), f_end
     num, den, rz, rp, cp = _build(best_x, n_z, n_p, n_c)
     F = control.tf(list(num), list(den))
     report = check(family, G, F, spec, grid=grid) if verify else None

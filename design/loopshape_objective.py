@@ -265,9 +265,13 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     iv = (tab[prob.idx[None, :], j] - mag[:, :, None, None]).reshape(B, -1, 2)
     n_valid = np.sum(~np.isnan(iv[..., 0]), axis=1)
     lo, hi, reach, nxt, gap = _gain_gaps(iv)
-    rank = np.cumsum(gap, axis=1) - 1
     limit: float = math.inf if max_gaps is None else float(max_gaps)
     m = prob.margin_db
+    if B == 1:   # one shape (every Nelder-Mead step): its gaps one by one, no batch bookkeeping
+        k_one = _FREE_GAIN_DB if n_valid[0] == 0 else _lowest_stable_gain(prob, num, den, reach[0], nxt[0],
+                                                                          gap[0], m, limit)
+        return _score(prob, cost, num, den, np.array([k_one]), lo, hi, n_valid)
+    rank = np.cumsum(gap, axis=1) - 1
     k_out = np.full(B, np.nan)
     free = np.nonzero(n_valid == 0)[0]
     k_out[free] = _FREE_GAIN_DB
@@ -289,7 +293,30 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
         hit, at = np.unique(cand[ok], return_index=True)   # row-major: the lowest stable gap
         k_out[hit] = k_db[ok][at]
         todo = todo[~np.isin(todo, hit)]
-    f = np.full(B, np.nan)
+    return _score(prob, cost, num, den, k_out, lo, hi, n_valid)
+
+
+def _lowest_stable_gain(prob: LoopProblem, num: np.ndarray, den: np.ndarray, reach: np.ndarray, nxt: np.ndarray,
+                        gap: np.ndarray, margin_db: float, limit: float) -> float:
+    """The gain (dB) of one shape's lowest admissible gap (of the first ``limit``) whose loop is
+    stable, NaN if none: what the batched rounds of :func:`evaluate` find for that row (the same
+    arithmetic on the same numbers), with every gap tested in one call."""
+    pos = np.nonzero(gap)[0]
+    if limit < len(pos):
+        pos = pos[:int(limit)]
+    if not len(pos):
+        return math.nan
+    g_lo, g_hi = reach[pos], nxt[pos]
+    k_db = np.where(g_hi - g_lo <= 2 * margin_db, 0.5 * (g_lo + g_hi), g_lo + margin_db)
+    ok = np.nonzero(stable(prob, num * _gain_factor(k_db)[:, None], np.repeat(den, len(pos), axis=0)))[0]
+    return float(k_db[ok[0]]) if len(ok) else math.nan
+
+
+def _score(prob: LoopProblem, cost: FeedbackCost, num: np.ndarray, den: np.ndarray, k_out: np.ndarray,
+           lo: np.ndarray, hi: np.ndarray, n_valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Objectives of the shapes with gains ``k_out`` (dB, NaN: no stable admissible gain): the
+    cost of feedback, or ``INFEASIBLE`` plus the least violation."""
+    f = np.full(len(k_out), np.nan)
     good = np.nonzero(np.isfinite(k_out))[0]
     if len(good):
         f[good] = cost.batch(num[good] * _gain_factor(k_out[good])[:, None], den[good])

@@ -5,7 +5,8 @@ shape box of a :class:`LoopProblem` and returns a :class:`SearchOutcome`; an opt
 ``progress(fraction)`` is called as it goes (fraction of the search done, 0 to 1):
 
 * ``sobol_nm`` (the default): a scrambled Sobol sample (seeded) of the box, then Nelder-Mead
-  (restarted from its result with a fresh simplex) from the best few distinct points.
+  (restarted from its result with a fresh simplex) from the best few distinct points, the starts
+  side by side in ``workers`` processes (option ``workers``; the same result for any number).
 * ``fast``: the Sobol sample, then many (1, lambda) evolution strategies side by side, every
   generation of all of them one batched evaluation with the cost on a coarse Tustin grid, then
   Nelder-Mead on the exact objective from the best (settings :data:`FAST_DEFAULTS`).
@@ -26,6 +27,7 @@ import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
 
+from workbench.design._starts import run_starts
 from workbench.design.loopshape_objective import INFEASIBLE, FeedbackCost, LoopProblem, evaluate, stable
 from workbench.design.loopshape_structure import batch_shape_polys
 
@@ -87,25 +89,37 @@ def _report(progress: ProgressFn | None, fraction: float) -> None:
         progress(min(max(float(fraction), 0.0), 1.0))
 
 
+def _polish(prob: LoopProblem, x0: np.ndarray, maxfev: int, n_restarts: int) -> tuple[np.ndarray, float, int]:
+    """One start of ``sobol_nm``: Nelder-Mead from ``x0``, restarted from its result with a fresh
+    simplex while that improves; returns (x, objective, evaluations made)."""
+    n0 = prob.n_evals
+    x, fx = nelder_mead(prob, x0, maxfev)
+    for _ in range(n_restarts):
+        x2, f2 = nelder_mead(prob, x, maxfev // 2)
+        if f2 >= fx - 1e-12 * abs(fx):
+            break
+        x, fx = x2, f2
+    return x, fx, prob.n_evals - n0
+
+
 def sobol_nm(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *,
              progress: ProgressFn | None = None) -> SearchOutcome:
-    o = {**SOBOL_NM_DEFAULTS, **options}
+    """``options``: :data:`SOBOL_NM_DEFAULTS` and ``workers`` (processes for the Nelder-Mead
+    starts, :func:`workbench.design._starts.run_starts`; the result does not depend on it)."""
+    o = {**SOBOL_NM_DEFAULTS, "workers": 1, **options}
     xs = _sobol(prob, seed, o["n_init"], x_warm)
     f, _ = evaluate(prob, xs)
     order = np.argsort(f)
     best_x, best_f = xs[order[0]], float(f[order[0]])
     starts = _distinct_starts(xs, f, prob.hi - prob.lo, o["n_starts"])
     _report(progress, 1 / (len(starts) + 1))   # the Sobol sample, then one share per start
-    for n_done, i in enumerate(starts, 1):
-        x, fx = nelder_mead(prob, xs[i], o["maxfev"])
-        for _ in range(o["n_restarts"]):   # restart from the result with a fresh simplex
-            x2, f2 = nelder_mead(prob, x, o["maxfev"] // 2)
-            if f2 >= fx - 1e-12 * abs(fx):
-                break
-            x, fx = x2, f2
+    n0 = prob.n_evals
+    polished = run_starts(_polish, prob, [(xs[i], o["maxfev"], o["n_restarts"]) for i in starts],
+                          workers=o["workers"], done=lambda k: _report(progress, (k + 1) / (len(starts) + 1)))
+    prob.n_evals = n0 + sum(n for _, _, n in polished)   # the evaluations made in other processes too
+    for x, fx, _ in polished:   # in the order of the starts: the same result for any number of workers
         if fx < best_f:
             best_x, best_f = x, fx
-        _report(progress, (n_done + 1) / (len(starts) + 1))
     return SearchOutcome(best_x, best_f)
 
 

@@ -136,7 +136,7 @@ def _compute(store: Store, family_ref: str, options: DesignOptions, progress_fac
 
 
 def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Artefacts:
-    from workbench.design import CheckGrid, bounds, check, loopshape, prefilter, templates
+    from workbench.design import CheckGrid, bounds, check, default_workers, loopshape, prefilter, templates
 
     family, fam_info, _inputs = load_family(store, family_ref)
     spec = load_spec(options.spec)
@@ -151,14 +151,17 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     timings["bounds_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     step("loop shaping")
-    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed,
+    # the optimiser starts run side by side on every CPU (the result does not depend on it)
+    workers = default_workers()
+    shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed, workers=workers,
                        progress=lambda name, fraction: step(f"loop shaping {name}", fraction))
     timings["loopshape_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     step("prefilter")
     grid = CheckGrid.of(family, spec)  # the family on the dense check grid, once for every check below
     # a spec without tracking (regulation only) has no prefilter to design: G alone
-    pf = prefilter(family, shaped.G, spec, seed=options.seed, grid=grid) if spec.tracking is not None else None
+    pf = (prefilter(family, shaped.G, spec, seed=options.seed, grid=grid, workers=workers)
+          if spec.tracking is not None else None)
     timings["prefilter_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     step("check")

@@ -64,6 +64,9 @@ def test_deterministic_for_a_seed():
     calls = []
     b = loopshape(design_bounds(), paper_family(), paper_spec(), progress=lambda s, f: calls.append((s, f)), **kw)
     assert a.gain == b.gain and a.shape == b.shape  # reporting progress changes nothing
+    # the Nelder-Mead starts in two forked processes: the same controller, every evaluation counted
+    c = loopshape(design_bounds(), paper_family(), paper_spec(), workers=2, **kw)
+    assert (c.gain, c.shape, c.cost, c.n_evals) == (a.gain, a.shape, a.cost, a.n_evals)
     # the steps in order; the search reports the Sobol sample and then each of its 2 starts
     assert list(dict.fromkeys(s for s, _ in calls)) == ["extra bounds", "round 1: search"]
     search = [f for s, f in calls if s == "round 1: search"]
@@ -173,3 +176,14 @@ def test_a_start_shape_joins_the_search_and_is_never_lost():
     assert evaluate(prob, encode(st, res.shape))[0][0] <= f_start
     with pytest.raises(SpecError):
         encode(st, ShapeParams(real_zeros=(1.0, 2.0)))
+
+
+def test_prefilter_starts_in_processes_give_the_same_prefilter():
+    fam, spec = paper_family(), paper_spec()
+    G = shaped(0.0).G
+    kw = {"n_init": 32, "n_starts": 3, "maxfev": 60, "verify": False}
+    one = prefilter(fam, G, spec, **kw)
+    two = prefilter(fam, G, spec, workers=2, **kw)
+    assert one.objective == two.objective
+    assert [list(map(float, x)) for x in (one.F.num[0][0], one.F.den[0][0])] == \
+        [list(map(float, x)) for x in (two.F.num[0][0], two.F.den[0][0])]
