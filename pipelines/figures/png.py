@@ -1,10 +1,20 @@
 """Figures as PNG bytes or inline SVG, for the store and the report, and the decimation of the
-long traces drawn in the SVG ones (the report zooms and pans them)."""
+long traces drawn in the SVG ones (the report zooms and pans them).
+
+Drawing a figure (matplotlib's text layout and rasterising) is most of the time of the report and
+of the validate stage's figures; :func:`render_all` draws a list of built figures side by side in
+forked processes (each child inherits the figures, nothing is pickled but the result), in the
+list's order and with the same bytes as drawing them one by one.
+"""
 
 from __future__ import annotations
 
 import io
-from typing import TYPE_CHECKING
+import multiprocessing
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import numpy as np
@@ -66,3 +76,55 @@ def figure_svg(fig) -> str:
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     return re.sub(r'<svg([^>]*?) width="[^"]*" height="[^"]*"', r'<svg\1 width="100%"', text, count=1)
+
+
+@dataclass(frozen=True)
+class Drawing:
+    """A built matplotlib figure to draw as ``kind`` ``"png"`` (:func:`figure_png` with ``dpi``
+    and ``tight``) or ``"svg"`` (:func:`figure_svg`)."""
+
+    fig: Any
+    kind: str = "png"
+    dpi: int = 110
+    tight: bool = True
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("png", "svg"):
+            raise ValueError(f"a figure is drawn as png or svg, not {self.kind!r}")
+
+    def draw(self) -> bytes | str:
+        return figure_png(self.fig, self.dpi, tight=self.tight) if self.kind == "png" else figure_svg(self.fig)
+
+
+#: The drawings the forked children of :func:`render_all` read (set only while it runs).
+_DRAWINGS: Sequence[Drawing] = ()
+
+
+def _draw_share(start: int, step: int) -> list[bytes | str]:
+    return [d.draw() for d in _DRAWINGS[start::step]]
+
+
+def render_all(drawings: Sequence[Drawing], *, workers: int | None = None) -> list[bytes | str]:
+    """Every drawing's PNG bytes or SVG text, in order; in up to ``workers`` forked processes
+    (default: the CPUs this process may use), each drawing every ``workers``-th figure. Where
+    ``fork`` does not exist, or for one figure, they are drawn here. Every figure is closed."""
+    global _DRAWINGS
+    import matplotlib.pyplot as plt
+
+    from workbench.design import default_workers
+
+    n_workers = min(default_workers() if workers is None else int(workers), len(drawings))
+    if n_workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return [d.draw() for d in drawings]
+    _DRAWINGS = drawings
+    try:
+        with ProcessPoolExecutor(max_workers=n_workers, mp_context=multiprocessing.get_context("fork")) as pool:
+            shares = list(pool.map(_draw_share, range(n_workers), [n_workers] * n_workers))
+    finally:
+        _DRAWINGS = ()
+        for d in drawings:
+            plt.close(d.fig)
+    out: list[bytes | str] = [b""] * len(drawings)
+    for start, share in enumerate(shares):
+        out[start::n_workers] = share
+    return out

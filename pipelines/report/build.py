@@ -26,8 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from workbench.pipelines.figures.png import figure_png as _figure_png
-from workbench.pipelines.figures.png import figure_svg
+from workbench.pipelines.figures.png import Drawing
 from workbench.pipelines.report.html import Section, number, render, styled_table
 
 if TYPE_CHECKING:
@@ -36,9 +35,15 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def figure_png(fig, dpi: int = 100) -> bytes:
-    """The report's figures are laid out by ``tight_layout``: drawn once, not cropped again."""
-    return _figure_png(fig, dpi=dpi, tight=False)
+def figure_png(fig, dpi: int = 100) -> Drawing:
+    """A report figure to draw as PNG with the others when the page is rendered (they are laid out
+    by ``tight_layout``: drawn once, not cropped again)."""
+    return Drawing(fig, "png", dpi=dpi, tight=False)
+
+
+def figure_svg(fig) -> Drawing:
+    """A report figure to draw as inline SVG with the others when the page is rendered."""
+    return Drawing(fig, "svg")
 
 STAGE = "report"
 ORDER = ("acquire", "identify", "identify_import", "design", "validate", "energy", "sweep")
@@ -605,7 +610,14 @@ def _paper_section(lin: _Lineage) -> Section | None:
 def report_html(store: Store, ref: str, step: Callable[[str], object] | None = None) -> str:
     """The report of ``ref`` and its lineage as one HTML page. ``step(name)``, when given, is
     called as each part begins (the summary, each stage's sections, the paper comparison)."""
-    step = step or (lambda name: None)
+    import matplotlib
+
+    # the figures stay open until the page is rendered (and drawn side by side): no warning for that
+    with matplotlib.rc_context({"figure.max_open_warning": 0}):
+        return _report_html(store, ref, step or (lambda name: None))
+
+
+def _report_html(store: Store, ref: str, step: Callable[[str], object]) -> str:
     vid = store.resolve(ref)
     lin = _Lineage(store, vid)
     step("summary")

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from workbench.pipelines.figures.png import Drawing, render_all
+
 CSS = """
 body { font-family: system-ui, -apple-system, Segoe UI, sans-serif; margin: 2rem auto; max-width: 80rem;
        color: #1d232a; line-height: 1.45; padding: 0 1rem; }
@@ -116,7 +118,7 @@ def styled_table(df: pd.DataFrame, *, units: Mapping[str, str] | None = None, di
 @dataclass
 class Section:
     title: str
-    parts: list[str] = field(default_factory=list)
+    parts: list[str | _Figure] = field(default_factory=list)
     anchor: str = ""
 
     def text(self, text: str) -> Section:
@@ -145,19 +147,46 @@ class Section:
         self.parts.append(f"<details><summary>{html.escape(summary)}</summary>{inner}</details>")
         return self
 
-    def svg_figure(self, svg: str, caption: str, *, fig_id: str = "") -> Section:
-        """An inline SVG figure (a long trace): the wheel zooms, a drag pans, a double click resets."""
-        ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
-        self.parts.append(f'<figure{ident} class="fig zoom">{svg}<figcaption>{html.escape(caption)} '
-                          "(wheel: zoom, drag: pan, double click: reset)</figcaption></figure>")
+    def svg_figure(self, svg: str | Drawing, caption: str, *, fig_id: str = "") -> Section:
+        """An inline SVG figure (a long trace): the wheel zooms, a drag pans, a double click resets.
+        A :class:`Drawing` (``kind="svg"``) is drawn by :func:`render` with every other one."""
+        self.parts.append(_Figure(svg, caption, fig_id, zoom=True) if isinstance(svg, Drawing)
+                          else _svg_figure(svg, caption, fig_id))
         return self
 
-    def figure(self, png: bytes, caption: str, *, fig_id: str = "") -> Section:
-        b64 = base64.b64encode(png).decode()
-        ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
-        self.parts.append(f'<figure{ident} class="fig"><img alt="{html.escape(caption)}" '
-                          f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>')
+    def figure(self, png: bytes | Drawing, caption: str, *, fig_id: str = "") -> Section:
+        """A PNG figure; a :class:`Drawing` is drawn by :func:`render` with every other one."""
+        self.parts.append(_Figure(png, caption, fig_id, zoom=False) if isinstance(png, Drawing)
+                          else _png_figure(png, caption, fig_id))
         return self
+
+
+@dataclass
+class _Figure:
+    """A figure of a section not drawn yet (its place in the section's parts)."""
+
+    drawing: Drawing
+    caption: str
+    fig_id: str
+    zoom: bool
+
+    def html(self, drawn: bytes | str) -> str:
+        if self.zoom:
+            return _svg_figure(drawn if isinstance(drawn, str) else drawn.decode(), self.caption, self.fig_id)
+        return _png_figure(drawn if isinstance(drawn, bytes) else drawn.encode(), self.caption, self.fig_id)
+
+
+def _svg_figure(svg: str, caption: str, fig_id: str) -> str:
+    ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
+    return (f'<figure{ident} class="fig zoom">{svg}<figcaption>{html.escape(caption)} '
+            "(wheel: zoom, drag: pan, double click: reset)</figcaption></figure>")
+
+
+def _png_figure(png: bytes, caption: str, fig_id: str) -> str:
+    b64 = base64.b64encode(png).decode()
+    ident = f' id="{html.escape(fig_id)}"' if fig_id else ""
+    return (f'<figure{ident} class="fig"><img alt="{html.escape(caption)}" '
+            f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>')
 
 
 #: Zoom and pan of the inline SVG figures through their viewBox (no library, no network).
@@ -187,6 +216,9 @@ document.querySelectorAll('figure.zoom svg').forEach(function (svg) {
 
 
 def render(title: str, sections: list[Section], *, subtitle: str = "") -> str:
+    """The page; the figures given as drawings are drawn here, side by side (:func:`render_all`)."""
+    pending = [p for s in sections for p in s.parts if isinstance(p, _Figure)]
+    drawn = dict(zip(map(id, pending), render_all([p.drawing for p in pending]), strict=True))
     body = [f"<h1>{html.escape(title)}</h1>"]
     if subtitle:
         body.append(f"<p>{html.escape(subtitle)}</p>")
@@ -195,7 +227,7 @@ def render(title: str, sections: list[Section], *, subtitle: str = "") -> str:
     body.append(f"<nav><ol>{toc}</ol></nav>")
     for i, s in enumerate(sections):
         body.append(f'<section id="{s.anchor or f"s{i}"}"><h2>{html.escape(s.title)}</h2>')
-        body.extend(s.parts)
+        body.extend(p.html(drawn[id(p)]) if isinstance(p, _Figure) else p for p in s.parts)
         body.append("</section>")
     return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{html.escape(title)}"

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 from workbench.pipelines.config.campaign import ValidateOptions
 from workbench.pipelines.config.scenarios import Scenario, load_scenarios
 from workbench.pipelines.errors import PipelineError
-from workbench.pipelines.figures.png import figure_png, figure_svg
+from workbench.pipelines.figures.png import Drawing, render_all
 from workbench.pipelines.stages.acquire import load_rig_params, safety_limits
 from workbench.pipelines.stages.engine import (
     Artefacts,
@@ -327,21 +327,25 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu, step: StepFn) -> None:
-    """The ladders and envelopes as SVG (long traces: the report zooms them), the comparison as PNG."""
+    """The ladders and envelopes as SVG (long traces: the report zooms them), the comparison as PNG;
+    built here one after the other, drawn side by side (:func:`render_all`)."""
     from workbench.pipelines.figures.validate import comparison_figure, envelope_figure, ladder_figure
 
+    figures: list[tuple[str, Drawing, str]] = []   # (file name, drawing, caption)
     for i, sc in enumerate(scenarios):
-        step("figures", i / len(scenarios))
+        step("figures", 0.5 * i / len(scenarios))
         title = f"{sc.name}: {sc.stiffness_n_per_m / 1e3:g} kN/m"
         if sc.envelope_check and "qft" in runs[sc.name]:
             _, sp_steps = sc.setpoint(ts_s)
             fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], sp_steps, ts_s,
                                   tl, tu)
-            art.figure(f"fig_{sc.name}_envelope.svg", figure_svg(fig).encode(),
-                       f"{title}: QFT response inside the Tl/Tu step envelope")
+            figures.append((f"fig_{sc.name}_envelope.svg", Drawing(fig, "svg"),
+                            f"{title}: QFT response inside the Tl/Tu step envelope"))
         fig = ladder_figure(title + " (force against set-point)", runs[sc.name])
-        art.figure(f"fig_{sc.name}.svg", figure_svg(fig).encode(), f"{title}: force against set-point, every controller")
-    step("figures", 1.0)
+        figures.append((f"fig_{sc.name}.svg", Drawing(fig, "svg"), f"{title}: force against set-point, every controller"))
     if (metrics["kind"] == "ladder").any():
-        art.figure("fig_comparison.png", figure_png(comparison_figure(metrics)),
-                   "QFT against PID across the stiffness range (ladder)")
+        figures.append(("fig_comparison.png", Drawing(comparison_figure(metrics)),
+                        "QFT against PID across the stiffness range (ladder)"))
+    step("figures", 0.5)
+    for (name, _, caption), drawn in zip(figures, render_all([d for _, d, _ in figures]), strict=True):
+        art.figure(name, drawn.encode() if isinstance(drawn, str) else drawn, caption)

@@ -21,3 +21,29 @@ def test_decimate_keeps_every_extreme_and_the_ends():
     assert np.array_equal(yd, y[idx], equal_nan=True)
     short_t, short_y = decimate(t[:500], y[:500], max_points=2000)
     assert np.array_equal(short_y, y[:500])  # short traces unchanged
+
+
+def test_render_all_draws_in_forked_processes_the_same_bytes_in_order():
+    import matplotlib.pyplot as plt
+    import pytest
+
+    from workbench.pipelines.figures.png import Drawing, render_all
+
+    def build():
+        out = []
+        for i in range(5):
+            fig, ax = plt.subplots(figsize=(3, 2))
+            ax.plot(np.arange(50), np.sin(np.arange(50) * (i + 1) / 7))
+            ax.set_title(f"figure {i}")
+            out.append(Drawing(fig, "svg" if i % 2 else "png", dpi=60))
+        return out
+
+    serial = render_all(build(), workers=1)
+    n_open = len(plt.get_fignums())
+    forked = render_all(build(), workers=2)
+    assert forked == serial   # same bytes, same order (PNG for even, SVG text for odd)
+    assert [type(x) for x in forked] == [bytes, str, bytes, str, bytes]
+    assert len({x if isinstance(x, bytes) else x.encode() for x in forked}) == 5
+    assert len(plt.get_fignums()) == n_open   # every figure closed in this process too
+    with pytest.raises(ValueError, match="png or svg"):
+        Drawing(None, "pdf")
