@@ -501,10 +501,16 @@ def studio(
     port: int = typer.Option(8765, "--port", min=0, max=65535, help="TCP port (0 picks a free one)."),
     no_browser: bool = typer.Option(False, "--no-browser", help="Do not open a browser; only print the URL."),
     allow_remote: bool = typer.Option(False, "--allow-remote", help="Allow a non-loopback --host."),
+    family: str = typer.Option("paper", "--family", help="The family the shaping view opens: 'paper', an identify "
+                               "version id, or a family file (.toml plant expression or .csv of measured responses)."),
+    spec: str = typer.Option("paper", "--spec", help="The spec it opens: 'paper' or a spec TOML file."),
+    controller: str = typer.Option("paper", "--controller", help="The starting G and F: 'paper', a design version "
+                                   "id, or a controller TOML ([G] and optional [F], as `design check` takes it)."),
 ) -> None:
     """The QFT studio in the browser: shape G on the Nichols chart among the bounds, check, save; browse the store.
 
     Prints the URL with a random token (every request without it gets 401). Stop with Ctrl-C.
+    The shaping view opens --family, --spec and --controller (the inputs of `design check`).
     """
     from workbench.pipelines.studio.server import serve
 
@@ -520,6 +526,7 @@ def studio(
             webbrowser.open(url)
 
     try:
-        serve(st.store_root, host=host, port=port, allow_remote=allow_remote, ready=ready)
+        serve(st.store_root, host=host, port=port, allow_remote=allow_remote, ready=ready, family=family, spec=spec,
+              controller=controller)
     except KeyboardInterrupt:
         stderr.print("stopped")

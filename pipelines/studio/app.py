@@ -64,8 +64,9 @@ class TransferFunction(BaseModel):
 
 
 class ProblemRef(BaseModel):
-    family: str = Field("paper", description="'paper' or an identify version id")
-    spec: str = Field("paper", description="'paper' or a spec TOML file on the server")
+    family: str = Field("paper", max_length=1000, description="'paper', an identify version id, or a family "
+                        "file on the server (a .toml plant expression or a .csv of measured responses)")
+    spec: str = Field("paper", max_length=1000, description="'paper' or a spec TOML file on the server")
 
 
 class CheckRequest(ProblemRef):
@@ -211,9 +212,42 @@ def compare_side(store, v) -> dict[str, Any]:
     return side
 
 
-def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
+def start_controllers(store, ref: str):
+    """(G, F or None) of ``ref`` as ``workbench design check --controller`` takes it: 'paper', a
+    controller TOML (:func:`workbench.pipelines.config.controller.load_controller`; a discrete one
+    by its continuous inverse-Tustin form), or a design version."""
+    from workbench.pipelines.config.controller import is_controller_file, load_controller
+    from workbench.pipelines.stages.design import controller_tfs, design_version, paper_controllers
+
+    if ref == "paper":
+        return paper_controllers()
+    if is_controller_file(ref):
+        cf = load_controller(ref)
+        return cf.G, cf.F
+    return controller_tfs(design_version(store, ref).json["controller"])
+
+
+def check_problem_refs(store, family: str, spec: str, controller: str) -> None:
+    """A clear :class:`PipelineError` now (not at the first request) for a family, spec or
+    controller that does not exist: a missing file, an unknown version."""
+    from workbench.pipelines.config.controller import controller_file_key, is_controller_file
+    from workbench.pipelines.stages.design import design_version, family_source, spec_key
+
+    family_source(store, family)
+    spec_key(spec)
+    if is_controller_file(controller):
+        controller_file_key(controller)
+    elif controller != "paper":
+        design_version(store, controller)
+
+
+def create_app(store_root: Path | str, token: str | None = None, *, family: str = "paper", spec: str = "paper",
+               controller: str = "paper") -> FastAPI:
     """The studio on the store at ``store_root`` (created when missing), guarded by ``token``
-    (a fresh ``secrets.token_urlsafe`` when None; ``app.state.token``)."""
+    (a fresh ``secrets.token_urlsafe`` when None; ``app.state.token``). ``family``, ``spec`` and
+    ``controller`` are the problem the shaping view opens with (``app.state.problem``), as
+    ``workbench design check`` takes them: 'paper', an identify version or a family file; 'paper'
+    or a spec TOML; 'paper', a controller TOML or a design version (its G and F are the start)."""
     from workbench.datasets import Store, StoreError
     from workbench.pipelines.stages import STAGE_PREFIXES
 
@@ -225,7 +259,13 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
     problems = ProblemCache()
     channels: dict[tuple[str, str, str], tuple[Any, dict[str, str]]] = {}
     store_lock = threading.Lock()  # one request at a time works on the store (and on numba's kernels)
-    Store(store_root, create=True, stage_prefixes=STAGE_PREFIXES).close()
+    first = Store(store_root, create=True, stage_prefixes=STAGE_PREFIXES)
+    try:
+        check_problem_refs(first, family, spec, controller)
+    finally:
+        first.close()
+    defaults = {"family": family, "spec": spec, "controller": controller}
+    app.state.problem = dict(defaults)
     # FastAPI runs plain ``def`` endpoints in a thread pool; an SQLite connection stays in its thread
     local = threading.local()
 
@@ -455,31 +495,61 @@ def create_app(store_root: Path | str, token: str | None = None) -> FastAPI:
         except domain_errors() as exc:
             raise HTTPException(400, detail=str(exc)) from None
 
-    @app.get("/api/problem", summary="The design problem: bounds, templates, nominal plant P0, and G/F")
-    def problem(family: str = Query("paper", max_length=200), spec: str = Query("paper", max_length=500),
+    @app.get("/api/problem", summary="The design problem: bounds, templates, nominal plant P0, and the starting "
+             "G/F (of a design version, or of a controller); unset parameters take the server's (workbench studio "
+             "--family/--spec/--controller)")
+    def problem(family: str | None = Query(None, max_length=1000), spec: str | None = Query(None, max_length=1000),
+                controller: str | None = Query(None, max_length=1000),
                 version: str | None = Query(None, max_length=200)) -> JSONResponse:
-        g_el = f_el = None
+        from workbench.design import tf_coeffs
+
         if version is not None:
             def from_version():
-                from workbench.design import tf_coeffs
-                from workbench.pipelines.stages.design import controller_tfs, design_version
+                from workbench.pipelines.stages.design import (
+                    controller_tfs,
+                    design_version,
+                    family_source,
+                    spec_key,
+                )
 
+                if controller is not None:
+                    raise PipelineError("give a design version or a controller, not both")
                 v = design_version(st(), version)
-                if v.info["params"].get("spec") != "paper":
-                    raise PipelineError(f"{v.id} was designed for a spec file: open it with family and spec")
-                G, F = controller_tfs(v.json["controller"])
-                return (v.info["params"]["family"], elements_from_polys(*tf_coeffs(G)),
-                        None if F is None else elements_from_polys(*tf_coeffs(F)))
-            family, g_el, f_el = guarded(from_version)
-            spec = "paper"
+                params = v.info["params"]
+                fam, sp = params["family"], "paper" if params.get("spec") == "paper" else None
+                # a version designed for files names them by content: the same files must be given
+                if fam.startswith("file:"):
+                    if family is None or family_source(st(), family)[0] != fam:
+                        raise PipelineError(f"{v.id} was designed for the family file {fam.split(':')[1]}: "
+                                            "give that file as the family")
+                    fam = family
+                elif family is not None and family_source(st(), family)[0] != fam:
+                    raise PipelineError(f"{v.id} was designed for the family {fam}, not {family}")
+                if sp is None:
+                    want = {k: params.get(k) for k in ("spec_file", "spec_sha256")}
+                    if spec is None or spec_key(spec) != want:
+                        raise PipelineError(f"{v.id} was designed for the spec file {want['spec_file']}: "
+                                            "give that file as the spec")
+                    sp = spec
+                elif spec is not None and spec != "paper":
+                    raise PipelineError(f"{v.id} was designed for the paper's spec, not {spec}")
+                return fam, sp, controller_tfs(v.json["controller"])
+            family, spec, (G, F) = guarded(from_version)
+            ctrl = None
+        else:
+            family = family or defaults["family"]
+            spec = spec or defaults["spec"]
+            ctrl = controller or defaults["controller"]
+            G, F = guarded(lambda: start_controllers(st(), ctrl))
         p = problem_of(family, spec)
-        if g_el is None:
-            from workbench.design import tf_coeffs
-            from workbench.pipelines.stages.design import paper_controllers
-
-            G, F = paper_controllers()
-            g_el, f_el = elements_from_polys(*tf_coeffs(G)), elements_from_polys(*tf_coeffs(F))
-        return _json({**problem_payload(p), "G": g_el, "F": f_el, "version": version})
+        polys = {name: None if tf is None else dict(zip(("num", "den"), (c.tolist() for c in tf_coeffs(tf)),
+                                                        strict=True))
+                 for name, tf in (("G", G), ("F", F))}
+        g_el = guarded(elements_from_polys, np.asarray(polys["G"]["num"]), np.asarray(polys["G"]["den"]))
+        f_el = None if F is None else guarded(elements_from_polys, np.asarray(polys["F"]["num"]),
+                                              np.asarray(polys["F"]["den"]))
+        return _json({**problem_payload(p), "G": g_el, "F": f_el, "coefficients": polys, "version": version,
+                      "controller": ctrl})
 
     @app.post("/api/readouts", summary="Per spec and design frequency: the nominal loop's margin to its bound, dB")
     def readouts(req: ReadoutRequest) -> JSONResponse:

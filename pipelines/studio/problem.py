@@ -233,23 +233,30 @@ class ProblemCache:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._problems: dict[tuple[str, str], Problem] = {}
+        self._problems: dict[tuple[str, ...], Problem] = {}
 
     def get(self, store: Store, family_ref: str, spec_ref: str) -> Problem:
+        """The problem of ``family_ref`` ('paper', an identify version, a family file) and
+        ``spec_ref`` ('paper' or a spec TOML file), resolved as ``workbench design`` resolves them;
+        kept by what they name (an identify id, a file's content hash: an edited file is a new
+        problem). A family file keeps its path as ``family_ref``, an identify version its full id."""
+        import json
+
         from workbench.design import bounds, templates
-        from workbench.pipelines.stages.design import family_source, load_family, load_spec
+        from workbench.pipelines.stages.design import family_source, load_family, load_spec, spec_key
 
         source, _ = family_source(store, family_ref)
-        key = (source, spec_ref)
+        shown = family_ref if source.startswith("file:") else source  # a file by its path, a version by its id
+        key = (source, shown, spec_ref, json.dumps(spec_key(spec_ref), sort_keys=True))
         with self._lock:  # one build at a time: a second request for the same problem waits for it
             hit = self._problems.get(key)
             if hit is not None:
                 return hit
-            family, info, _ = load_family(store, source)
+            family, info, _ = load_family(store, family_ref)
             spec = load_spec(spec_ref)
             tpl = templates(family, spec.omegas_rad_s)
             bnd = bounds(tpl, spec)
-            problem = Problem(source, spec_ref, family, info, spec, tpl, bnd)
+            problem = Problem(shown, spec_ref, family, info, spec, tpl, bnd)
             self._problems[key] = problem
             return problem
 

@@ -37,15 +37,17 @@ def bind(host: str, port: int, *, allow_remote: bool = False) -> socket.socket:
 
 
 def serve(store_root: Path, *, host: str = "127.0.0.1", port: int = 0, allow_remote: bool = False,
-          ready: Callable[[str], None] | None = None, token: str | None = None) -> None:
-    """Run the studio until interrupted; ``ready(url)`` is called once the socket listens."""
+          ready: Callable[[str], None] | None = None, token: str | None = None, family: str = "paper",
+          spec: str = "paper", controller: str = "paper") -> None:
+    """Run the studio until interrupted; ``ready(url)`` is called once the socket listens. The
+    shaping view opens ``family``, ``spec`` and ``controller`` (see :func:`create_app`)."""
     import uvicorn
 
     from workbench.pipelines.studio.app import create_app
 
     token = token or secrets.token_urlsafe(24)
+    app = create_app(store_root, token, family=family, spec=spec, controller=controller)  # bad files: before binding
     sock = bind(host, port, allow_remote=allow_remote)
-    app = create_app(store_root, token)
     actual = sock.getsockname()[1]
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
     server = uvicorn.Server(config)

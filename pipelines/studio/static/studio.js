@@ -524,14 +524,22 @@ async function save() {
   status("saved " + r.id);
 }
 
+const isFile = (ref) => /\.(toml|csv)$/i.test(ref);
+// The problem and the starting G/F: a design version (with the family and spec files it was designed
+// for, if any), or a family, spec and controller as `workbench design check` takes them (the first
+// load: the server's, `workbench studio --family --spec --controller`).
 async function loadProblem() {
   const q = new URLSearchParams();
   const version = $("version").value.trim();
-  if (version) q.set("version", version); else { q.set("family", $("family").value.trim()); q.set("spec", $("spec").value.trim()); }
+  const ref = { family: $("family").value.trim(), spec: $("spec").value.trim(), controller: $("controller").value.trim() };
+  if (version) {
+    q.set("version", version);
+    for (const k of ["family", "spec"]) if (isFile(ref[k])) q.set(k, ref[k]);
+  } else if (S.problem) for (const [k, v] of Object.entries(ref)) if (v) q.set(k, v);
   status("computing the bounds...");
   const P = await api("/api/problem?" + q.toString());
   S.problem = P; S.G = P.G; S.F = P.F || []; S.offsetDb = 0; S.undo = []; S.redo = [];
-  $("family").value = P.family; $("spec").value = P.spec;
+  $("family").value = P.family; $("spec").value = P.spec; $("controller").value = P.controller || "";
   $("bound-spec").innerHTML = P.specs.map((s) => `<option ${s === S.boundSpec ? "selected" : ""}>${s}</option>`).join("");
   $("add-kind").innerHTML = P.element_kinds.map((k) => `<option>${k}</option>`).join("");
   renderElements(); setOffset(0);

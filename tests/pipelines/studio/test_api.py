@@ -4,6 +4,7 @@ readouts, the check (the same document as ``workbench design check --json``), ta
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,96 @@ def test_save_publishes_a_checked_design_version(client, studio_store, paper_pro
     from workbench.pipelines.studio.problem import response_of_elements
 
     np.testing.assert_allclose(response_of_elements(p["G"], w), response_of_elements(g, w), rtol=1e-8)
+
+
+EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "integrator_tracking"
+#: a hand-written G (PI-lead, gains scaled as the example's k: see examples/README.md) and F by roots
+USER_CONTROLLER = """[G]
+num = [0.0025, 0.005]
+den = [0.0333, 1.0]
+[F]
+zeros = []
+poles = [-3.0]
+gain = 3.0
+"""
+
+
+@pytest.fixture(scope="module")
+def user_files(tmp_path_factory):
+    ctrl = tmp_path_factory.mktemp("user") / "g.toml"
+    ctrl.write_text(USER_CONTROLLER)
+    return {"family": str(EXAMPLE / "family.toml"), "spec": str(EXAMPLE / "spec.toml"), "controller": str(ctrl)}
+
+
+def test_the_users_family_spec_and_controller_files_check_as_design_check_does(client, studio_store, user_files):
+    """A family TOML and a spec TOML of examples/ with a controller TOML: the problem the studio
+    opens has the spec's frequencies and the file's G and F, and its check is the document
+    `workbench design check --family --spec --controller --json` prints."""
+    from workbench.design import Spec
+    from workbench.pipelines.cli import app
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    root, _ = studio_store
+    r = client.get("/api/problem", params=user_files)
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert (p["family"], p["spec"], p["controller"]) == (user_files["family"], user_files["spec"],
+                                                          user_files["controller"])
+    spec = Spec.from_toml(EXAMPLE / "spec.toml")
+    w = np.array(p["omegas_rad_s"])
+    np.testing.assert_allclose(w, np.unique(np.r_[spec.omegas_rad_s]))
+    assert p["family_info"]["file"] == "family.toml"
+    # G and F as the file gives them (independently of the parser: the coefficients written above)
+    s = 1j * w
+    np.testing.assert_allclose(response_of_elements(p["G"], w),
+                               np.polyval([0.0025, 0.005], s) / np.polyval([0.0333, 1.0], s), rtol=1e-9)
+    np.testing.assert_allclose(response_of_elements(p["F"], w), 3.0 / (s + 3.0), rtol=1e-9)
+    res = CliRunner().invoke(app, ["--store", str(root), "design", "check", "--family", user_files["family"],
+                                   "--spec", user_files["spec"], "--controller", user_files["controller"], "--json"])
+    assert res.exit_code in (0, 3), res.output
+    cli_doc = json.loads(res.stdout)
+    body = {"family": p["family"], "spec": p["spec"], "G": p["coefficients"]["G"], "F": p["coefficients"]["F"]}
+    assert client.post("/api/check", json=body).json() == cli_doc
+    # the page's elements (roots of the coefficients) give the same check to rounding
+    by_el = client.post("/api/check", json={**body, "G": {"elements": p["G"]}, "F": {"elements": p["F"]}}).json()
+    assert by_el["passed"] == cli_doc["passed"]
+    for a, b in zip(by_el["rows"], cli_doc["rows"], strict=True):
+        assert a["spec"] == b["spec"] and a["passed"] == b["passed"]
+        if b["value"] is not None:
+            assert a["value"] == pytest.approx(b["value"], rel=1e-6, abs=1e-9)
+
+
+def test_a_design_saved_for_files_reopens_with_those_files(client, user_files):
+    p = client.get("/api/problem", params=user_files).json()
+    ref = {"family": p["family"], "spec": p["spec"]}
+    saved = client.post("/api/designs", json={**ref, "G": {"elements": p["G"]}, "F": {"elements": p["F"]}})
+    assert saved.status_code == 200, saved.text
+    vid = saved.json()["id"]
+    bare = client.get("/api/problem", params={"version": vid})
+    assert bare.status_code == 400 and "family.toml" in bare.json()["detail"]
+    again = client.get("/api/problem", params={"version": vid, **ref})
+    assert again.status_code == 200, again.text
+    w = np.array(p["omegas_rad_s"])
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    np.testing.assert_allclose(response_of_elements(again.json()["G"], w), response_of_elements(p["G"], w), rtol=1e-8)
+    assert again.json()["family"] == p["family"] and again.json()["controller"] is None
+    wrong = client.get("/api/problem", params={"version": vid, **ref, "spec": "paper"})
+    assert wrong.status_code == 400
+
+
+def test_the_server_opens_the_users_files_and_refuses_missing_ones(studio_store, user_files, tmp_path):
+    from workbench.pipelines.cli import app
+    from workbench.pipelines.errors import PipelineError
+    from workbench.pipelines.studio.app import create_app
+
+    root, _ = studio_store
+    with TestClient(create_app(root, TOKEN, **user_files), headers={"X-Workbench-Token": TOKEN}) as c:
+        p = c.get("/api/problem").json()  # the server's problem: no parameters
+    assert (p["family"], p["spec"], p["controller"]) == tuple(user_files[k] for k in ("family", "spec", "controller"))
+    for key, missing in (("family", "nosuch.toml"), ("spec", "nosuch_spec.toml"), ("controller", "nosuch_g.toml")):
+        with pytest.raises(PipelineError, match="no such file"):
+            create_app(root, TOKEN, **{**user_files, key: str(tmp_path / missing)})
+    res = CliRunner().invoke(app, ["--store", str(root), "studio", "--no-browser", "--port", "0",
+                                   "--family", str(tmp_path / "nosuch.csv")])
+    assert res.exit_code == 1 and "no such file" in res.output
