@@ -101,3 +101,54 @@ def _replay_state_space(d: dict, r: np.ndarray, y: np.ndarray, u0: float) -> tup
 def replay_state_space():
     """The compiled loop's controller equations in plain numpy, to check ``to_state_space()`` exports."""
     return _replay_state_space
+
+
+# --- the short campaign, computed once per test session (across pytest-xdist workers) ---
+
+def _run_short_campaign(root: Path) -> dict:
+    import json
+
+    from typer.testing import CliRunner
+
+    from workbench.pipelines.cli.app import app
+
+    res = CliRunner(env={"COLUMNS": "250"}).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+@pytest.fixture(scope="session")
+def short_campaign(tmp_path_factory) -> tuple[Path, dict]:
+    """(store root, the ``workbench run short --json`` summary) of a store holding the short
+    campaign, computed from empty once per session: under pytest-xdist the first worker that
+    asks builds it in the directory all workers share (``getbasetemp().parent``) under a file
+    lock, the others wait for it and read its summary (the pytest-xdist recipe). Read only:
+    a test that writes into the store works on a copy (:func:`copy_store`)."""
+    import json
+    import os
+
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:  # one process: its own temporary directory
+        root = tmp_path_factory.mktemp("short_campaign") / "store"
+        return root, _run_short_campaign(root)
+    from filelock import FileLock
+
+    shared = tmp_path_factory.getbasetemp().parent
+    root, done = shared / "short_campaign" / "store", shared / "short_campaign.json"
+    with FileLock(str(done) + ".lock"):
+        if not done.is_file():
+            if root.exists():  # a build that did not finish (a worker was killed)
+                import shutil
+
+                shutil.rmtree(root)
+            done.write_text(json.dumps(_run_short_campaign(root)))
+    return root, json.loads(done.read_text())
+
+
+def copy_store(src: Path, dst: Path, summary: dict) -> tuple[Path, dict]:
+    """A copy of the store ``src`` at ``dst`` and ``summary`` with its paths into the store moved to it."""
+    import json
+    import shutil
+
+    shutil.copytree(src, dst)
+    text = json.dumps(summary).replace(json.dumps(str(src))[1:-1], json.dumps(str(dst))[1:-1])
+    return dst, json.loads(text)

@@ -28,6 +28,7 @@ from workbench.pipelines.studio.jobs import JobBusyError, Jobs, auto_shape
 from workbench.pipelines.studio.problem import (
     ElementError,
     ProblemCache,
+    _regions,
     elements_from_polys,
     polys_from_elements,
     problem_payload,
@@ -177,8 +178,9 @@ def decimate(t: np.ndarray, cols: dict[str, np.ndarray], t0_s: float | None, t1_
 
 
 def compare_side(store, v) -> dict[str, Any]:
-    """One side of a comparison: a design's check, cost, controller and nominal loop on the Nichols
-    chart, or a validation's summary rows."""
+    """One side of a comparison: a design's check, cost, controller, its combined bound (closed
+    forbidden regions per design frequency, from its stored ``bounds`` table) and nominal loop on
+    the Nichols chart, or a validation's summary rows."""
     side: dict[str, Any] = {"id": v.id, "label": v.info.get("reason") or "", "params": v.info["params"]}
     if v.stage == "validate":
         side["summary"] = v.json["summary"] if "summary" in v.json else []
@@ -188,6 +190,11 @@ def compare_side(store, v) -> dict[str, Any]:
 
     ctrl = v.json["controller"]
     G, F = controller_tfs(ctrl)
+    if "bounds" in v.tables:  # the combined bound the design was shaped against, as the chart draws it
+        from workbench.pipelines.figures.design import intervals_from_frame
+
+        omegas, phases, arr = intervals_from_frame(v.tables["bounds"], "combined")
+        side["bounds"] = {"omegas_rad_s": omegas.tolist(), "regions": _regions(arr, phases)}
     side.update(check=v.json["check"] if "check" in v.json else None, cost=v.manifest.get("cost", {}).get("designed"),
                 passed=v.manifest.get("passed"), structure=v.manifest.get("structure"),
                 G={"num": ctrl["G"]["continuous"]["num"], "den": ctrl["G"]["continuous"]["den"]})
@@ -542,12 +549,11 @@ def create_app(store_root: Path | str, token: str | None = None, *, family: str 
             ctrl = controller or defaults["controller"]
             G, F = guarded(lambda: start_controllers(st(), ctrl))
         p = problem_of(family, spec)
-        polys = {name: None if tf is None else dict(zip(("num", "den"), (c.tolist() for c in tf_coeffs(tf)),
-                                                        strict=True))
-                 for name, tf in (("G", G), ("F", F))}
-        g_el = guarded(elements_from_polys, np.asarray(polys["G"]["num"]), np.asarray(polys["G"]["den"]))
-        f_el = None if F is None else guarded(elements_from_polys, np.asarray(polys["F"]["num"]),
-                                              np.asarray(polys["F"]["den"]))
+        coeffs = {name: tf_coeffs(tf) for name, tf in (("G", G), ("F", F)) if tf is not None}
+        polys: dict[str, dict[str, list[float]] | None] = {"F": None}
+        polys.update({name: {"num": c[0].tolist(), "den": c[1].tolist()} for name, c in coeffs.items()})
+        g_el = guarded(elements_from_polys, *coeffs["G"])
+        f_el = None if "F" not in coeffs else guarded(elements_from_polys, *coeffs["F"])
         return _json({**problem_payload(p), "G": g_el, "F": f_el, "coefficients": polys, "version": version,
                       "controller": ctrl})
 

@@ -1,7 +1,7 @@
 """The whole pipeline end to end through the CLI on the simulated rig: the short campaign.
 
-One store is shared by the module (the campaign runs once from empty); the tests then check the
-cache, the report, the lineage and the resume after a kill.
+One store is shared by the module (a copy of the session's short campaign, run once from empty);
+the tests then check the cache, the report, the lineage and the resume after a kill.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import copy_store
 from workbench.datasets import Store
 from workbench.pipelines.cli.app import app
 
@@ -26,11 +27,12 @@ ENV = {"COLUMNS": "250"}
 
 
 @pytest.fixture(scope="module")
-def campaign_store(tmp_path_factory):
-    root = tmp_path_factory.mktemp("store")
-    res = CliRunner(env=ENV).invoke(app, ["--store", str(root), "-q", "run", "short", "--json"])
-    assert res.exit_code == 0, res.output
-    return root, json.loads(res.stdout)
+def campaign_store(short_campaign, tmp_path_factory):
+    """(root, summary) of this module's copy of the short campaign's store (``short_campaign`` in
+    tests/conftest.py: ``workbench run short --json`` from empty, once per session); the tests
+    here run more campaigns into it."""
+    src, summary = short_campaign
+    return copy_store(src, tmp_path_factory.mktemp("store") / "store", summary)
 
 
 def test_first_run_computes_every_stage(campaign_store):

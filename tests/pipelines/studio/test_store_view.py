@@ -1,6 +1,7 @@
 """The store view's endpoints on a store written with the store API: the lineage graph (ancestors
 and descendants), the reports that cover a version, MCAP channels decimated without losing a peak
-and read again at full rate when zoomed in, and two validations or two designs side by side."""
+and read again at full rate when zoomed in, and two validations or two designs side by side (their
+checks, nominal loops and bounds)."""
 
 from __future__ import annotations
 
@@ -139,3 +140,13 @@ def test_two_designs_side_by_side(client, paper_problem):
         assert np.max(np.abs(np.diff(ph))) < 20
         np.testing.assert_allclose(np.mod(ph - np.degrees(np.angle(want)) + 180, 360) - 180, 0, atol=1e-6)
     assert doc["a"]["L0"]["mag_db"][0] - doc["b"]["L0"]["mag_db"][0] == pytest.approx(-20 * np.log10(0.8))
+    # each side's combined bound, read back from its stored bounds table, is the bound the shaping
+    # view draws for the paper's problem (the same closed regions)
+    for side in (doc["a"], doc["b"]):
+        b = side["bounds"]
+        assert b["omegas_rad_s"] == paper_problem["omegas_rad_s"]
+        assert len(b["regions"]) == len(paper_problem["regions"]["combined"])
+        for (xs, ys), (want_x, want_y) in zip(b["regions"], paper_problem["regions"]["combined"], strict=True):
+            assert [x is None for x in xs] == [x is None for x in want_x]
+            np.testing.assert_allclose(np.array(xs, dtype=float), np.array(want_x, dtype=float), atol=1e-9)
+            np.testing.assert_allclose(np.array(ys, dtype=float), np.array(want_y, dtype=float), atol=1e-9)
