@@ -199,9 +199,13 @@ def compare_side(store, v) -> dict[str, Any]:
                 passed=v.manifest.get("passed"), structure=v.manifest.get("structure"),
                 G={"num": ctrl["G"]["continuous"]["num"], "den": ctrl["G"]["continuous"]["den"]})
     family_ref = v.info["params"].get("family", "paper")
+    if family_ref.startswith("file:"):  # a family file is named by its content only: no plant to draw L0 with
+        return side
+    from workbench.datasets import StoreError
+
     try:
         fam, _info, _ = load_family(store, family_ref)
-    except PipelineError:
+    except (PipelineError, StoreError):  # the family's version was removed
         return side
     lo_w, hi_w = fam.response_range_rad_s()
     spec = v.json["spec"] if "spec" in v.json else {}

@@ -672,14 +672,18 @@ async function compare() {
   out.innerHTML = `<div class="side-by-side" id="compare-table">${side(r.a)}${side(r.b)}</div>` + (r.stage === "design" ? '<div id="compare-nichols" class="chart" style="height:420px"></div>' : "");
   if (r.stage === "design") {
     const traces = [...nicholsGrid()];
-    // each design's combined bound (once when both have the same), shaded in its loop's colour
+    // each design's combined bound, a colour per design frequency as in the shaping view: filled and
+    // once when both designs have the same bounds, else a's solid and b's dashed (outlines only)
     const same = r.a.bounds && r.b.bounds && JSON.stringify(r.a.bounds) === JSON.stringify(r.b.bounds);
-    for (const [x, fill, name] of [[r.a, "rgba(31,119,180,0.18)", same ? "bounds of both" : "bounds of " + r.a.id.slice(0, 20)],
-      [r.b, "rgba(214,39,40,0.18)", "bounds of " + r.b.id.slice(0, 20)]]) {
+    for (const [x, dash] of [[r.a, "solid"], [r.b, "dash"]]) {
       if (!x.bounds || (same && x === r.b)) continue;
-      x.bounds.regions.forEach(([xs, ys], i) => traces.push({ x: xs, y: ys, mode: "lines", fill: "toself", fillcolor: fill,
-        line: { color: fill.replace("0.18", "0.6"), width: 1 }, hoverinfo: "text", text: `${name}, ω = ${x.bounds.omegas_rad_s[i]} rad/s`,
-        name: `${name} ω = ${x.bounds.omegas_rad_s[i]}`, legendgroup: name, showlegend: i === 0 }));
+      const who = same ? "both" : x.id.slice(0, 20);
+      x.bounds.regions.forEach(([xs, ys], i) => {
+        const c = COLORS[i % COLORS.length];
+        traces.push({ x: xs, y: ys, mode: "lines", fill: same ? "toself" : "none", fillcolor: c + "22",
+          line: { color: c, width: 1, dash }, connectgaps: false, hoverinfo: "name",
+          name: `bounds of ${who} ω = ${x.bounds.omegas_rad_s[i]}` });
+      });
     }
     for (const [x, color] of [[r.a, "#1f77b4"], [r.b, "#d62728"]]) if (x.L0) traces.push({ x: x.L0.phase_deg, y: x.L0.mag_db, mode: "lines", name: "L0 of " + x.id.slice(0, 20), line: { color, width: 2 } });
     Plotly.react("compare-nichols", traces, { margin: { l: 50, r: 10, t: 6, b: 40 }, xaxis: { title: { text: "phase (deg)" }, range: [-360, 0], dtick: 45 },

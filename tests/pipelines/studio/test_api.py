@@ -1,5 +1,6 @@
 """The studio's JSON API through FastAPI's TestClient: the token guard, the design problem, the
-readouts, the check (the same document as ``workbench design check --json``), tables and save."""
+readouts, the check (the same document as ``workbench design check --json``), tables and save; the
+user's own family, spec and controller files (as ``design check --family --spec --controller``)."""
 
 from __future__ import annotations
 
@@ -221,6 +222,15 @@ def test_a_design_saved_for_files_reopens_with_those_files(client, user_files):
     assert again.json()["family"] == p["family"] and again.json()["controller"] is None
     wrong = client.get("/api/problem", params={"version": vid, **ref, "spec": "paper"})
     assert wrong.status_code == 400
+    # compared with another design: its check and bounds (no L0: the family file is not in the store)
+    g2 = [dict(e) for e in p["G"]]
+    g2[0]["k"] *= 0.5
+    other = client.post("/api/designs", json={**ref, "G": {"elements": g2}, "F": {"elements": p["F"]}}).json()["id"]
+    doc = client.get("/api/compare", params={"a": vid, "b": other})
+    assert doc.status_code == 200, doc.text
+    a = doc.json()["a"]
+    assert a["id"] == vid and a["check"]["passed"] == saved.json()["passed"] and "L0" not in a
+    assert a["bounds"]["omegas_rad_s"] == p["omegas_rad_s"] and len(a["bounds"]["regions"]) == len(p["omegas_rad_s"])
 
 
 def test_the_server_opens_the_users_files_and_refuses_missing_ones(studio_store, user_files, tmp_path):
