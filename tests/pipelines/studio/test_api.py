@@ -248,3 +248,33 @@ def test_the_server_opens_the_users_files_and_refuses_missing_ones(studio_store,
     res = CliRunner().invoke(app, ["--store", str(root), "studio", "--no-browser", "--port", "0",
                                    "--family", str(tmp_path / "nosuch.csv")])
     assert res.exit_code == 1 and "no such file" in res.output
+
+
+def test_a_measured_response_csv_family_checks_as_design_check_does(client, studio_store, tmp_path):
+    """An FRF family (a CSV of measured responses, one experiment per plant) with the paper's spec
+    and controller: the problem the studio opens draws P0 from the CSV and its check is `design check`'s."""
+    from workbench.pipelines.cli import app
+
+    root, _ = studio_store
+    w = np.geomspace(0.002, 500.0, 120)
+    cols = {"omega_rad_s": w}
+    for name, (k, t1, t2) in {"a": (9000.0, 0.3, 17.0), "b": (6000.0, 0.2, 12.0), "c": (12000.0, 0.4, 22.0)}.items():
+        p = k / ((t1 * 1j * w + 1) * (t2 * 1j * w + 1))
+        cols[f"re_{name}"], cols[f"im_{name}"] = p.real, p.imag
+    csv = tmp_path / "measured.csv"
+    csv.write_text(",".join(cols) + "\n" + "\n".join(",".join(repr(float(c[i])) for c in cols.values())
+                                                       for i in range(len(w))) + "\n")
+    r = client.get("/api/problem", params={"family": str(csv), "spec": "paper", "controller": "paper"})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert p["family"] == str(csv) and p["family_info"]["kind"] == "frf"
+    # the nominal plant the page draws is the CSV's first experiment (interpolated to the design frequencies)
+    wd = np.array(p["omegas_rad_s"])
+    p0 = np.array(p["nominal"]["design"]["re"]) + 1j * np.array(p["nominal"]["design"]["im"])
+    want = 9000.0 / ((0.3j * wd + 1) * (17.0j * wd + 1))
+    assert np.max(np.abs(p0 / want - 1)) < 1e-3
+    res = CliRunner().invoke(app, ["--store", str(root), "design", "check", "--family", str(csv), "--spec", "paper",
+                                   "--controller", "paper", "--json"])
+    assert res.exit_code in (0, 3), res.output
+    body = {"family": p["family"], "spec": "paper", "G": p["coefficients"]["G"], "F": p["coefficients"]["F"]}
+    assert client.post("/api/check", json=body).json() == json.loads(res.stdout)
