@@ -524,14 +524,22 @@ async function save() {
   status("saved " + r.id);
 }
 
+const isFile = (ref) => /\.(toml|csv)$/i.test(ref);
+// The problem and the starting G/F: a design version (with the family and spec files it was designed
+// for, if any), or a family, spec and controller as `workbench design check` takes them (the first
+// load: the server's, `workbench studio --family --spec --controller`).
 async function loadProblem() {
   const q = new URLSearchParams();
   const version = $("version").value.trim();
-  if (version) q.set("version", version); else { q.set("family", $("family").value.trim()); q.set("spec", $("spec").value.trim()); }
+  const ref = { family: $("family").value.trim(), spec: $("spec").value.trim(), controller: $("controller").value.trim() };
+  if (version) {
+    q.set("version", version);
+    for (const k of ["family", "spec"]) if (isFile(ref[k])) q.set(k, ref[k]);
+  } else if (S.problem) for (const [k, v] of Object.entries(ref)) if (v) q.set(k, v);
   status("computing the bounds...");
   const P = await api("/api/problem?" + q.toString());
   S.problem = P; S.G = P.G; S.F = P.F || []; S.offsetDb = 0; S.undo = []; S.redo = [];
-  $("family").value = P.family; $("spec").value = P.spec;
+  $("family").value = P.family; $("spec").value = P.spec; $("controller").value = P.controller || "";
   $("bound-spec").innerHTML = P.specs.map((s) => `<option ${s === S.boundSpec ? "selected" : ""}>${s}</option>`).join("");
   $("add-kind").innerHTML = P.element_kinds.map((k) => `<option>${k}</option>`).join("");
   renderElements(); setOffset(0);
@@ -664,6 +672,19 @@ async function compare() {
   out.innerHTML = `<div class="side-by-side" id="compare-table">${side(r.a)}${side(r.b)}</div>` + (r.stage === "design" ? '<div id="compare-nichols" class="chart" style="height:420px"></div>' : "");
   if (r.stage === "design") {
     const traces = [...nicholsGrid()];
+    // each design's combined bound, a colour per design frequency as in the shaping view: filled and
+    // once when both designs have the same bounds, else a's solid and b's dashed (outlines only)
+    const same = r.a.bounds && r.b.bounds && JSON.stringify(r.a.bounds) === JSON.stringify(r.b.bounds);
+    for (const [x, dash] of [[r.a, "solid"], [r.b, "dash"]]) {
+      if (!x.bounds || (same && x === r.b)) continue;
+      const who = same ? "both" : x.id.slice(0, 20);
+      x.bounds.regions.forEach(([xs, ys], i) => {
+        const c = COLORS[i % COLORS.length];
+        traces.push({ x: xs, y: ys, mode: "lines", fill: same ? "toself" : "none", fillcolor: c + "22",
+          line: { color: c, width: 1, dash }, connectgaps: false, hoverinfo: "name",
+          name: `bounds of ${who} ω = ${x.bounds.omegas_rad_s[i]}` });
+      });
+    }
     for (const [x, color] of [[r.a, "#1f77b4"], [r.b, "#d62728"]]) if (x.L0) traces.push({ x: x.L0.phase_deg, y: x.L0.mag_db, mode: "lines", name: "L0 of " + x.id.slice(0, 20), line: { color, width: 2 } });
     Plotly.react("compare-nichols", traces, { margin: { l: 50, r: 10, t: 6, b: 40 }, xaxis: { title: { text: "phase (deg)" }, range: [-360, 0], dtick: 45 },
       yaxis: { title: { text: "magnitude (dB)" }, range: [-60, 60] } });

@@ -1,9 +1,11 @@
 """The studio's JSON API through FastAPI's TestClient: the token guard, the design problem, the
-readouts, the check (the same document as ``workbench design check --json``), tables and save."""
+readouts, the check (the same document as ``workbench design check --json``), tables and save; the
+user's own family, spec and controller files (as ``design check --family --spec --controller``)."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +146,135 @@ def test_save_publishes_a_checked_design_version(client, studio_store, paper_pro
     from workbench.pipelines.studio.problem import response_of_elements
 
     np.testing.assert_allclose(response_of_elements(p["G"], w), response_of_elements(g, w), rtol=1e-8)
+
+
+EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "integrator_tracking"
+#: a hand-written G (PI-lead, gains scaled as the example's k: see examples/README.md) and F by roots
+USER_CONTROLLER = """[G]
+num = [0.0025, 0.005]
+den = [0.0333, 1.0]
+[F]
+zeros = []
+poles = [-3.0]
+gain = 3.0
+"""
+
+
+@pytest.fixture(scope="module")
+def user_files(tmp_path_factory):
+    ctrl = tmp_path_factory.mktemp("user") / "g.toml"
+    ctrl.write_text(USER_CONTROLLER)
+    return {"family": str(EXAMPLE / "family.toml"), "spec": str(EXAMPLE / "spec.toml"), "controller": str(ctrl)}
+
+
+def test_the_users_family_spec_and_controller_files_check_as_design_check_does(client, studio_store, user_files):
+    """A family TOML and a spec TOML of examples/ with a controller TOML: the problem the studio
+    opens has the spec's frequencies and the file's G and F, and its check is the document
+    `workbench design check --family --spec --controller --json` prints."""
+    from workbench.design import Spec
+    from workbench.pipelines.cli import app
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    root, _ = studio_store
+    r = client.get("/api/problem", params=user_files)
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert (p["family"], p["spec"], p["controller"]) == (user_files["family"], user_files["spec"],
+                                                          user_files["controller"])
+    spec = Spec.from_toml(EXAMPLE / "spec.toml")
+    w = np.array(p["omegas_rad_s"])
+    np.testing.assert_allclose(w, np.unique(np.r_[spec.omegas_rad_s]))
+    assert p["family_info"]["file"] == "family.toml"
+    # G and F as the file gives them (independently of the parser: the coefficients written above)
+    s = 1j * w
+    np.testing.assert_allclose(response_of_elements(p["G"], w),
+                               np.polyval([0.0025, 0.005], s) / np.polyval([0.0333, 1.0], s), rtol=1e-9)
+    np.testing.assert_allclose(response_of_elements(p["F"], w), 3.0 / (s + 3.0), rtol=1e-9)
+    res = CliRunner().invoke(app, ["--store", str(root), "design", "check", "--family", user_files["family"],
+                                   "--spec", user_files["spec"], "--controller", user_files["controller"], "--json"])
+    assert res.exit_code in (0, 3), res.output
+    cli_doc = json.loads(res.stdout)
+    body = {"family": p["family"], "spec": p["spec"], "G": p["coefficients"]["G"], "F": p["coefficients"]["F"]}
+    assert client.post("/api/check", json=body).json() == cli_doc
+    # the page's elements (roots of the coefficients) give the same check to rounding
+    by_el = client.post("/api/check", json={**body, "G": {"elements": p["G"]}, "F": {"elements": p["F"]}}).json()
+    assert by_el["passed"] == cli_doc["passed"]
+    for a, b in zip(by_el["rows"], cli_doc["rows"], strict=True):
+        assert a["spec"] == b["spec"] and a["passed"] == b["passed"]
+        if b["value"] is not None:
+            assert a["value"] == pytest.approx(b["value"], rel=1e-6, abs=1e-9)
+
+
+def test_a_design_saved_for_files_reopens_with_those_files(client, user_files):
+    p = client.get("/api/problem", params=user_files).json()
+    ref = {"family": p["family"], "spec": p["spec"]}
+    saved = client.post("/api/designs", json={**ref, "G": {"elements": p["G"]}, "F": {"elements": p["F"]}})
+    assert saved.status_code == 200, saved.text
+    vid = saved.json()["id"]
+    bare = client.get("/api/problem", params={"version": vid})
+    assert bare.status_code == 400 and "family.toml" in bare.json()["detail"]
+    again = client.get("/api/problem", params={"version": vid, **ref})
+    assert again.status_code == 200, again.text
+    w = np.array(p["omegas_rad_s"])
+    from workbench.pipelines.studio.problem import response_of_elements
+
+    np.testing.assert_allclose(response_of_elements(again.json()["G"], w), response_of_elements(p["G"], w), rtol=1e-8)
+    assert again.json()["family"] == p["family"] and again.json()["controller"] is None
+    wrong = client.get("/api/problem", params={"version": vid, **ref, "spec": "paper"})
+    assert wrong.status_code == 400
+    # compared with another design: its check and bounds (no L0: the family file is not in the store)
+    g2 = [dict(e) for e in p["G"]]
+    g2[0]["k"] *= 0.5
+    other = client.post("/api/designs", json={**ref, "G": {"elements": g2}, "F": {"elements": p["F"]}}).json()["id"]
+    doc = client.get("/api/compare", params={"a": vid, "b": other})
+    assert doc.status_code == 200, doc.text
+    a = doc.json()["a"]
+    assert a["id"] == vid and a["check"]["passed"] == saved.json()["passed"] and "L0" not in a
+    assert a["bounds"]["omegas_rad_s"] == p["omegas_rad_s"] and len(a["bounds"]["regions"]) == len(p["omegas_rad_s"])
+
+
+def test_the_server_opens_the_users_files_and_refuses_missing_ones(studio_store, user_files, tmp_path):
+    from workbench.pipelines.cli import app
+    from workbench.pipelines.errors import PipelineError
+    from workbench.pipelines.studio.app import create_app
+
+    root, _ = studio_store
+    with TestClient(create_app(root, TOKEN, **user_files), headers={"X-Workbench-Token": TOKEN}) as c:
+        p = c.get("/api/problem").json()  # the server's problem: no parameters
+    assert (p["family"], p["spec"], p["controller"]) == tuple(user_files[k] for k in ("family", "spec", "controller"))
+    for key, missing in (("family", "nosuch.toml"), ("spec", "nosuch_spec.toml"), ("controller", "nosuch_g.toml")):
+        with pytest.raises(PipelineError, match="no such file"):
+            create_app(root, TOKEN, **{**user_files, key: str(tmp_path / missing)})
+    res = CliRunner().invoke(app, ["--store", str(root), "studio", "--no-browser", "--port", "0",
+                                   "--family", str(tmp_path / "nosuch.csv")])
+    assert res.exit_code == 1 and "no such file" in res.output
+
+
+def test_a_measured_response_csv_family_checks_as_design_check_does(client, studio_store, tmp_path):
+    """An FRF family (a CSV of measured responses, one experiment per plant) with the paper's spec
+    and controller: the problem the studio opens draws P0 from the CSV and its check is `design check`'s."""
+    from workbench.pipelines.cli import app
+
+    root, _ = studio_store
+    w = np.geomspace(0.002, 500.0, 120)
+    cols = {"omega_rad_s": w}
+    for name, (k, t1, t2) in {"a": (9000.0, 0.3, 17.0), "b": (6000.0, 0.2, 12.0), "c": (12000.0, 0.4, 22.0)}.items():
+        p = k / ((t1 * 1j * w + 1) * (t2 * 1j * w + 1))
+        cols[f"re_{name}"], cols[f"im_{name}"] = p.real, p.imag
+    csv = tmp_path / "measured.csv"
+    csv.write_text(",".join(cols) + "\n" + "\n".join(",".join(repr(float(c[i])) for c in cols.values())
+                                                       for i in range(len(w))) + "\n")
+    r = client.get("/api/problem", params={"family": str(csv), "spec": "paper", "controller": "paper"})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert p["family"] == str(csv) and p["family_info"]["kind"] == "frf"
+    # the nominal plant the page draws is the CSV's first experiment (interpolated to the design frequencies)
+    wd = np.array(p["omegas_rad_s"])
+    p0 = np.array(p["nominal"]["design"]["re"]) + 1j * np.array(p["nominal"]["design"]["im"])
+    want = 9000.0 / ((0.3j * wd + 1) * (17.0j * wd + 1))
+    assert np.max(np.abs(p0 / want - 1)) < 1e-3
+    res = CliRunner().invoke(app, ["--store", str(root), "design", "check", "--family", str(csv), "--spec", "paper",
+                                   "--controller", "paper", "--json"])
+    assert res.exit_code in (0, 3), res.output
+    body = {"family": p["family"], "spec": "paper", "G": p["coefficients"]["G"], "F": p["coefficients"]["F"]}
+    assert client.post("/api/check", json=body).json() == json.loads(res.stdout)
