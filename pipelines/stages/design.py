@@ -131,6 +131,9 @@ def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool
 
 
 def _compute(store: Store, family_ref: str, options: DesignOptions, progress_factory=None) -> Artefacts:
+    from workbench.pipelines.stages import warmup
+
+    warmup.wait()   # the kernels a first run compiles in the background (see warmup)
     with steps(progress_factory, "design") as step:
         return _design(store, family_ref, options, step)
 

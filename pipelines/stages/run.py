@@ -79,17 +79,27 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
     """Run every stage of ``campaign``; returns the results with the report's path.
 
     Everything the campaign refers to is checked first (:func:`preflight`)."""
-    from workbench.pipelines.stages.acquire import acquire
-    from workbench.pipelines.stages.design import design
-    from workbench.pipelines.stages.identify import identify
-    from workbench.pipelines.stages.report import build_report
-    from workbench.pipelines.stages.validate import validate
+    from workbench.pipelines.stages import warmup
 
     unknown = set(force) - set(STAGES)
     if unknown:
         raise PipelineError(f"--force: unknown stage(s) {sorted(unknown)}; stages are {', '.join(STAGES)}")
     preflight(campaign)
     summary = RunSummary(campaign=campaign.name)
+    warmup.start()   # a first run on a fresh clone: the design's kernels compile while acquiring
+    try:
+        return _run(store, campaign, summary, force, progress_factory, report_dir)
+    finally:
+        warmup.stop()
+
+
+def _run(store: Store, campaign: Campaign, summary: RunSummary, force: tuple[str, ...], progress_factory,
+         report_dir: Path | None) -> RunSummary:
+    from workbench.pipelines.stages.acquire import acquire
+    from workbench.pipelines.stages.design import design
+    from workbench.pipelines.stages.identify import identify
+    from workbench.pipelines.stages.report import build_report
+    from workbench.pipelines.stages.validate import validate
 
     def timed(stage, fn):
         t0 = time.perf_counter()

@@ -1,0 +1,122 @@
+"""Compile the design's numba kernels in the background of a first ``workbench run``.
+
+numba compiles a kernel the first time it is called and keeps the machine code in its on-disk
+cache; on a fresh clone the first ``workbench run`` pays every compilation, and the QFT bound
+kernels (two parallel ones among them) are most of it: about 20 s of CPU. They are needed only
+when the design stage starts, after the acquisition and the identification, which keep one core
+busy. So :func:`start` launches, when their cache is empty, one background process (this module
+run as a script) that compiles them by computing the bounds of a small problem: the same
+kernels with the same argument types as a real design, written to the same cache. The design
+stage calls :func:`wait` before it computes (it then loads the kernels from the cache instead of
+compiling them a second time); the campaign calls :func:`stop` at its end.
+
+Whether the cache is empty is read from numba's index files next to the module (or under
+``NUMBA_CACHE_DIR``), without importing numba: a warm start pays nothing for the check. The
+check errs towards "warm" (no background process, the behaviour without this module).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+#: The kernels whose cache decides (the two parallel bound kernels: the longest to compile).
+KERNELS = ("_quad_kernel", "_tracking_kernel")
+#: The module that holds them.
+MODULE = "workbench.design._bounds"
+
+_proc: subprocess.Popen | None = None
+
+
+def _index_files(source: Path, kernel: str) -> list[Path]:
+    """numba's index files of ``kernel``: under ``NUMBA_CACHE_DIR`` when it is set, else in the
+    ``__pycache__`` next to the source or, where that is not writable, in the user-wide cache."""
+    pattern = f"{source.stem}.{kernel}-*.nbi"
+    cache_dir = os.environ.get("NUMBA_CACHE_DIR")
+    if cache_dir:
+        return list(Path(cache_dir).rglob(pattern)) if Path(cache_dir).is_dir() else []
+    found = list((source.parent / "__pycache__").glob(pattern))
+    user_wide = Path.home() / ".cache" / "numba"
+    if not found and user_wide.is_dir():
+        found = list(user_wide.rglob(pattern))
+    return found
+
+
+def cache_is_cold() -> bool:
+    """True when some kernel of :data:`KERNELS` has no cache index newer than its source file."""
+    spec = importlib.util.find_spec(MODULE)
+    if spec is None or not spec.origin:
+        return False
+    source = Path(spec.origin)
+    try:
+        mtime = source.stat().st_mtime
+        return any(not any(f.stat().st_mtime >= mtime for f in _index_files(source, k)) for k in KERNELS)
+    except OSError:
+        return False
+
+
+def start() -> bool:
+    """Launch the background compilation if the kernels' cache is cold; True if launched."""
+    global _proc
+    if _proc is not None and _proc.poll() is None:
+        return True
+    if not cache_is_cold():
+        return False
+    _proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log.info("numba cache cold: compiling the design's kernels in the background (pid %d)", _proc.pid)
+    return True
+
+
+def wait() -> float:
+    """Wait for a background compilation started by :func:`start` (if any); seconds waited."""
+    global _proc
+    if _proc is None:
+        return 0.0
+    t0 = time.perf_counter()
+    code = _proc.wait()
+    _proc = None
+    waited = time.perf_counter() - t0
+    if code:
+        log.warning("the background compilation of the design's kernels failed (exit %d); "
+                    "the design stage compiles them itself", code)
+    else:
+        log.info("waited %.1f s for the background compilation of the design's kernels", waited)
+    return waited
+
+
+def stop() -> None:
+    """End a background compilation that is still running (nothing is lost: numba writes each
+    kernel to its cache whole, and a kernel not written yet compiles when it is needed)."""
+    global _proc
+    if _proc is not None and _proc.poll() is None:
+        _proc.terminate()
+        try:
+            _proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            _proc.kill()
+            _proc.wait()
+    _proc = None
+
+
+def compile_kernels() -> None:
+    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec):
+    every bound kernel is called with the argument types of a real design, and cached."""
+    from workbench.design import bounds, templates
+    from workbench.design.paper import paper_family, paper_spec
+
+    spec = paper_spec()
+    w = sorted(spec.omegas_rad_s)
+    tpl = templates(paper_family(), [w[0], w[-1]], n_edge=20, n_interior=10, max_refine=0)
+    bounds(tpl, spec)
+
+
+if __name__ == "__main__":
+    compile_kernels()
