@@ -9,15 +9,17 @@ and where it occurs (frequency, plant parameters).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import control
 import numpy as np
 import pandas as pd
-from scipy import signal
+from scipy import linalg, signal
 
 from workbench.design import timeresp
 from workbench.design.errors import SpecError
@@ -106,6 +108,58 @@ def _params_at(samples: dict[str, np.ndarray], j: int | np.integer | None) -> di
     return {k: float(v[j]) for k, v in samples.items()}
 
 
+def _trim_lead(a: np.ndarray) -> np.ndarray:
+    """``a`` without its leading zeros (``[0.]`` if all are zero): what ``np.poly1d`` keeps."""
+    nz = np.flatnonzero(a)
+    return a[nz[0]:] if len(nz) else np.zeros(1, dtype=np.asarray(a).dtype)
+
+
+def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.polymul(a, b)`` of 1-D arrays (the same ``np.convolve`` of the trimmed coefficients)
+    without its two ``np.poly1d`` round trips, the bulk of its cost for short polynomials."""
+    return np.convolve(_trim_lead(a), _trim_lead(b))
+
+
+@functools.lru_cache(maxsize=64)
+def _model_step(num: tuple[float, ...], den: tuple[float, ...], t_end_s: float, n_t: int) -> np.ndarray:
+    """The step response of ``num/den`` on ``np.linspace(0, t_end_s, n_t)`` (read-only), kept: the
+    tracking models' responses depend on the spec alone, not on the controller being checked."""
+    y = step_responses([np.asarray(num)], [np.asarray(den)], np.linspace(0, t_end_s, n_t))[0]
+    y.setflags(write=False)
+    return y
+
+
+def step_responses(nums: Sequence[np.ndarray], dens: Sequence[np.ndarray], t: np.ndarray) -> np.ndarray:
+    """Step responses (len(nums), len(t)) of the systems ``nums[k]/dens[k]`` on the uniform grid
+    ``t`` starting at 0: for each, the numbers of ``scipy.signal.step((num, den), T=t)``, computed
+    as it does -- the realisation of ``signal.tf2ss``, the zero-order-hold transition matrices
+    from ``expm`` of the same augmented matrix, the recurrence x[i] = x[i-1] Ad + Bd -- but
+    with the recurrence stepped for all systems of one order at once (per system the same
+    matrix-vector products, so the same results), not once per system in Python."""
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 1 or t[0] != 0:
+        raise ValueError("t must be a 1-D uniform grid starting at 0")
+    out = np.empty((len(nums), len(t)))
+    ss = [signal.tf2ss(num, den) for num, den in zip(nums, dens, strict=True)]
+    groups: dict[int, list[int]] = {}
+    for k, (a, *_rest) in enumerate(ss):
+        groups.setdefault(a.shape[0], []).append(k)
+    dt = t[1] - t[0] if len(t) > 1 else 0.0
+    for n, idx in groups.items():
+        a, b, c, d = (np.stack([ss[k][i] for k in idx]) for i in range(4))
+        x = np.zeros((len(idx), len(t), n))
+        if len(t) > 1:
+            m = np.zeros((len(idx), n + 1, n + 1))   # [[A dt, B dt], [0, 0]] (one input)
+            m[:, :n, :n] = a * dt
+            m[:, :n, n:] = b * dt
+            exp_mt = linalg.expm(m.transpose(0, 2, 1))   # row-vector states: the transpose, as lsim
+            ad, bd = exp_mt[:, :n, :n], exp_mt[:, n, :n]
+            for i in range(1, len(t)):
+                x[:, i] = (x[:, i - 1:i] @ ad)[:, 0] + bd
+        out[idx] = (x @ c.transpose(0, 2, 1))[:, :, 0] + d[:, :, 0]
+    return out
+
+
 def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.ndarray,
                                den_p: np.ndarray) -> np.ndarray:
     """Largest real part of the closed-loop poles for each plant (rows of num_p / den_p).
@@ -118,9 +172,12 @@ def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.n
     out = np.full(m, -np.inf)
     if m == 0:
         return out
-    rows = [np.polyadd(np.polymul(den_g, den_p[i]), np.polymul(num_g, num_p[i])) for i in range(m)]
-    width = max(len(r) for r in rows)   # np.polyadd drops leading zeros: pad back (np.roots path)
-    chars = np.array([np.r_[np.zeros(width - len(r)), r] for r in rows])
+    num_g, den_g = _trim_lead(num_g), _trim_lead(den_g)
+    rows = [np.polyadd(_polymul(den_g, den_p[i]), _polymul(num_g, num_p[i])) for i in range(m)]
+    width = max(len(r) for r in rows)   # the products drop leading zeros: pad back (np.roots path)
+    chars = np.zeros((m, width))
+    for i, r in enumerate(rows):
+        chars[i, width - len(r):] = r
     regular = (chars[:, 0] != 0) & (chars[:, -1] != 0) & np.all(np.isfinite(chars), axis=1)
     if chars.shape[1] > 1 and np.any(regular):
         c = chars[regular]
@@ -314,25 +371,25 @@ def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.Transfer
         order = np.concatenate([order[:n_corner], pick])
     order = order[re[order] < -1e-9]
     tu_num, tu_den, tl_num, tl_den = tr.models()
-    tl_s = timeresp.settling_time(np.linspace(0, 100, 20001),
-                                  step_response(tl_num, tl_den, np.linspace(0, 100, 20001)), 0, 1)
+    tl_key = (tuple(map(float, tl_num)), tuple(map(float, tl_den)))
+    tl_s = timeresp.settling_time(np.linspace(0, 100, 20001), _model_step(*tl_key, 100.0, 20001), 0, 1)
     t_end = t_end_s if t_end_s is not None else 3 * max(tl_s, tr.settling_time_s or 0.0)
     t = np.linspace(0, t_end, n_t)
-    y_l = step_response(tl_num, tl_den, t)
-    y_u = step_response(tu_num, tu_den, t)
+    y_l = _model_step(*tl_key, float(t_end), n_t).copy()
+    y_u = _model_step(tuple(map(float, tu_num)), tuple(map(float, tu_den)), float(t_end), n_t).copy()
     num_g, den_g = tf_coeffs(G)
     num_f, den_f = tf_coeffs(F)
     assert grid.polys is not None
     num_p, den_p = grid.polys
-    ys: list[np.ndarray] = []
+    # F T = F G P / (den_g den_p + num_g num_p) of every plant simulated, the recurrences stepped together
+    y_all = step_responses([_polymul(num_f, _polymul(num_g, num_p[j])) for j in order],
+                           [_polymul(den_f, np.polyadd(_polymul(den_g, den_p[j]), _polymul(num_g, num_p[j])))
+                            for j in order], t)
+    ys = list(y_all)
     worst: dict[str, tuple[float, int | None, float | None]] = {
         "envelope": (-np.inf, None, None), "overshoot": (-np.inf, None, None),
         "settling": (-np.inf, None, None), "sse": (-np.inf, None, None)}
-    for j in order:
-        num = np.polymul(num_f, np.polymul(num_g, num_p[j]))
-        den = np.polymul(den_f, np.polyadd(np.polymul(den_g, den_p[j]), np.polymul(num_g, num_p[j])))
-        y = step_response(num, den, t)
-        ys.append(y)
+    for j, y in zip(order, ys, strict=True):
         _, exc, t_w = timeresp.inside_envelope(t, y, y_l, y_u, 0.0)
         m = timeresp.step_metrics(t, y, 0.0, 1.0)
         for key, val, tt in (("envelope", exc, t_w), ("overshoot", m.overshoot, None),
@@ -343,7 +400,6 @@ def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.Transfer
     if not ys:
         return [CheckRow("step_envelope", False, float("nan"), step_tol, float("nan"), "fraction",
                          note="no stable plant to simulate")]
-    y_all = np.array(ys)
     curves.update(step_t_s=t, step_y_min=y_all.min(axis=0), step_y_max=y_all.max(axis=0), step_tl=y_l,
                   step_tu=y_u)
     v, j, tt = worst["envelope"]
