@@ -275,6 +275,7 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
     S = 1.0 / (1.0 + L)
     T = L * S
     tdb = _db(T)   # |T| in dB over (frequency, plant), used by several rows
+    tdb_max, tdb_min = tdb.max(axis=1), tdb.min(axis=1)
     rows: list[CheckRow] = []
     freq_cols: dict[str, np.ndarray] = {"omega_rad_s": w}
     if spec.robust_stability_m is not None:
@@ -282,7 +283,7 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
         lim = np.full_like(v, 20 * math.log10(spec.robust_stability_m) + tol_db)
         # (robust stability applies at every frequency)
         rows.append(_upper_row("robust_stability", v, lim, w, samples))
-        freq_cols["t_max_db"] = v.max(axis=1)
+        freq_cols["t_max_db"] = tdb_max
         freq_cols["robust_stability_limit_db"] = lim[:, 0]
     for name, fn in (("sensitivity", lambda: S), ("input_disturbance", lambda: P * S),
                      ("control_effort", lambda: Gw[:, None] * S)):
@@ -296,7 +297,7 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
         rows.append(_upper_row(name, v, lim, w, samples))
         freq_cols[f"{name}_max_db"] = v.max(axis=1)
         freq_cols[f"{name}_limit_db"] = lim[:, 0]
-    curves: dict = {"omega_rad_s": w, "t_db_max": tdb.max(axis=1), "t_db_min": tdb.min(axis=1)}
+    curves: dict = {"omega_rad_s": w, "t_db_max": tdb_max, "t_db_min": tdb_min}
     tr = spec.tracking
     if tr is not None:
         tu_db, tl_db = _db(tr.tu_mag(w)), _db(tr.tl_mag(w))
@@ -304,7 +305,7 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
         w_max = spec.tracking_omega_max_rad_s()
         band = (w <= w_max * (1 + 1e-12)) & (w >= (tr.omegas_rad_s[0] if tr.omegas_rad_s else 0.0) * (1 - 1e-9))
         if F is None:
-            spread = tdb.max(axis=1) - tdb.min(axis=1)
+            spread = tdb_max - tdb_min
             delta = tu_db - tl_db + tol_db
             marg = np.where(band, delta - spread, np.inf)
             i = int(np.argmin(marg))
@@ -313,7 +314,8 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
                                  note="prefilter-free form: max|T| - min|T| over the family"))
         else:
             ftdb = tdb + _db(_freq(F, w))[:, None]
-            curves.update(ft_db_max=ftdb.max(axis=1), ft_db_min=ftdb.min(axis=1))
+            ftdb_max, ftdb_min = ftdb.max(axis=1), ftdb.min(axis=1)
+            curves.update(ft_db_max=ftdb_max, ft_db_min=ftdb_min)
             m_up = (tu_db + tol_db)[:, None] - ftdb
             m_lo = ftdb - (tl_db - tol_db)[:, None]
             marg = np.where(band[:, None], np.minimum(m_up, m_lo), np.inf)
@@ -323,8 +325,8 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
                                  float(tu_db[i] if upper else tl_db[i]), float(marg[i, j]), "dB",
                                  omega_rad_s=float(w[i]), params=_params_at(samples, j),
                                  note="|F T| above |Tu|" if upper else "|F T| below |Tl|"))
-            freq_cols["ft_max_db"] = ftdb.max(axis=1)
-            freq_cols["ft_min_db"] = ftdb.min(axis=1)
+            freq_cols["ft_max_db"] = ftdb_max
+            freq_cols["ft_min_db"] = ftdb_min
         freq_cols["tu_db"] = tu_db
         freq_cols["tl_db"] = tl_db
     # closed-loop stability of every sample
