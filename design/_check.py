@@ -137,14 +137,14 @@ def step_responses(nums: Sequence[np.ndarray], dens: Sequence[np.ndarray], t: np
     with the recurrence stepped for all systems of one order at once (per system the same
     matrix-vector products, so the same results), not once per system in Python."""
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or len(t) < 1 or t[0] != 0:
-        raise ValueError("t must be a 1-D uniform grid starting at 0")
+    dt = t[1] - t[0] if t.ndim == 1 and len(t) > 1 else 0.0
+    if t.ndim != 1 or len(t) < 1 or t[0] != 0 or not np.allclose(np.diff(t), dt):
+        raise ValueError("t must be a 1-D grid of equally spaced times starting at 0 s")
     out = np.empty((len(nums), len(t)))
     ss = [signal.tf2ss(num, den) for num, den in zip(nums, dens, strict=True)]
     groups: dict[int, list[int]] = {}
     for k, (a, *_rest) in enumerate(ss):
         groups.setdefault(a.shape[0], []).append(k)
-    dt = t[1] - t[0] if len(t) > 1 else 0.0
     for n, idx in groups.items():
         a, b, c, d = (np.stack([ss[k][i] for k in idx]) for i in range(4))
         x = np.zeros((len(idx), len(t), n))
@@ -355,8 +355,8 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
 
 
 def step_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
-    _, y = signal.step((num, den), T=t)
-    return y
+    """The step response of ``num/den`` on the uniform grid ``t`` from 0 (:func:`step_responses`)."""
+    return step_responses([num], [den], t)[0]
 
 
 def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.TransferFunction, tr: Tracking,
