@@ -5,6 +5,12 @@ the family (not only at the design frequencies), checks closed-loop stability of
 plant from the roots of its characteristic polynomial, and simulates the step responses of F T
 over (a subset of) the family against the Tl/Tu step envelope. Each row reports the worst case
 and where it occurs (frequency, plant parameters).
+
+The work is done for all plants at once, with the numbers of the plant-by-plant computation: the
+frequency functions as (frequency, plant) arrays, the closed-loop poles as one batched eigenvalue
+call, the step responses as ``scipy.signal.step`` computes them, with the recurrence of all
+plants of one order stepped together (:func:`step_responses`); the tracking models' step
+responses depend on the spec alone and are kept.
 """
 
 from __future__ import annotations
@@ -176,8 +182,8 @@ def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.n
     rows = [np.polyadd(_polymul(den_g, den_p[i]), _polymul(num_g, num_p[i])) for i in range(m)]
     width = max(len(r) for r in rows)   # the products drop leading zeros: pad back (np.roots path)
     chars = np.zeros((m, width))
-    for i, r in enumerate(rows):
-        chars[i, width - len(r):] = r
+    for k, r in enumerate(rows):
+        chars[k, width - len(r):] = r
     regular = (chars[:, 0] != 0) & (chars[:, -1] != 0) & np.all(np.isfinite(chars), axis=1)
     if chars.shape[1] > 1 and np.any(regular):
         c = chars[regular]
