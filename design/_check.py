@@ -399,9 +399,10 @@ def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.Transfer
         "settling": (-np.inf, None, None), "sse": (-np.inf, None, None)}
     for j, y in zip(order, ys, strict=True):
         _, exc, t_w = timeresp.inside_envelope(t, y, y_l, y_u, 0.0)
-        m = timeresp.step_metrics(t, y, 0.0, 1.0)
-        for key, val, tt in (("envelope", exc, t_w), ("overshoot", m.overshoot, None),
-                             ("settling", m.settling_time_s, None), ("sse", m.steady_state_error, None)):
+        # the metrics the rows report (those of timeresp.step_metrics, without its rise time and IAE)
+        for key, val, tt in (("envelope", exc, t_w), ("overshoot", timeresp.overshoot(t, y, 0.0, 1.0), None),
+                             ("settling", timeresp.settling_time(t, y, 0.0, 1.0), None),
+                             ("sse", timeresp.steady_state_error(t, y, 0.0, 1.0), None)):
             if val > worst[key][0]:
                 worst[key] = (val, int(j), tt)
     rows = []
