@@ -204,15 +204,43 @@ class _FileDesign:
                      "spec": load_spec(spec_ref).to_dict()}
 
 
+def _scenario_runs(sc: Scenario, rig_params, r, factories, progress_factory):
+    """(controller name, Recording, wall-clock start in ns, rig id) of each controller on scenario
+    ``sc``: all of them at once in the compiled batch kernel (numba threads over the runs, each
+    Recording equal to its own ``run_closed_loop``) when every controller exports its state-space
+    realisation, else one after the other. The start time gives the MCAP its absolute log times."""
+    from workbench.rig import SimulatedRig
+    from workbench.rig.base import ExportsStateSpace
+    from workbench.rig.closed_loop import LoopCase, run_closed_loop_batch
+    from workbench.rig.loop import run_closed_loop
+
+    limits = scenario_limits(sc, rig_params)
+    controllers = {name: make() for name, make in factories.items()}
+    rig_id = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise).rig_id
+    if all(isinstance(c, ExportsStateSpace) for c in controllers.values()):
+        start_ns = time.time_ns()
+        with (progress_factory or no_progress)(f"validate {sc.name} ({', '.join(controllers)})") as cb:
+            recs = run_closed_loop_batch([LoopCase(rig_params, c, r, sc.preload_n, seed=sc.seed, noise=sc.noise,
+                                                   limits=limits) for c in controllers.values()])
+            cb(len(r), len(r))
+        return [(name, rec, start_ns, rig_id) for name, rec in zip(controllers, recs, strict=True)]
+    out = []
+    for name, ctrl in controllers.items():
+        rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
+        start_ns = time.time_ns()
+        with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
+            rec = run_closed_loop(rig, ctrl, r, preload_n=sc.preload_n, supervisor=limits, progress=cb)
+        rig.close()
+        out.append((name, rec, start_ns, rig_id))
+    return out
+
+
 def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_params, params,
              progress_factory, step: StepFn, source=None) -> Artefacts:
     import pandas as pd
 
     from workbench.pipelines.analysis.metrics import Limits, step_rows
     from workbench.pipelines.io.rigio import write_recording
-    from workbench.rig import SimulatedRig
-    from workbench.rig.loop import run_closed_loop
-
     design_version = store.load(design_id) if source is None else source
     ts_s = base_params.ts_s
     limits = Limits(duty_min=base_params.duty_min, duty_max=base_params.duty_max,
@@ -234,16 +262,10 @@ def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_
         r, sp_steps = sc.setpoint(ts_s)
         transit = [min_transit_time_s(rig_params, a, b, 2 * sc.step_duration_s) for _, a, b in sp_steps]
         runs[sc.name] = {}
-        for name, make in factories.items():
-            rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
-            start_ns = time.time_ns()  # this run's wall-clock start: absolute log times in the MCAP
-            with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
-                rec = run_closed_loop(rig, make(), r, preload_n=sc.preload_n,
-                                      supervisor=scenario_limits(sc, rig_params), progress=cb)
-            rig.close()
+        for name, rec, start_ns, rig_id in _scenario_runs(sc, rig_params, r, factories, progress_factory):
             done += 1
             runs[sc.name][name] = rec
-            recorded.append((f"/{sc.name}/{name}", rec, start_ns, rig.rig_id))
+            recorded.append((f"/{sc.name}/{name}", rec, start_ns, rig_id))
             if rec.aborted:
                 aborted.append(f"{sc.name}/{name}: {rec.aborted}")
                 events.extend({**e, "scenario": sc.name, "controller": name} for e in rec.events)

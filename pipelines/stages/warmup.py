@@ -27,10 +27,10 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-#: The kernels whose cache decides (the two parallel bound kernels: the longest to compile).
-KERNELS = ("_quad_kernel", "_tracking_kernel")
-#: The module that holds them.
-MODULE = "workbench.design._bounds"
+#: The kernels whose cache decides, by module: the two parallel bound kernels (the longest to
+#: compile) and the parallel closed-loop batch kernel the validate stage runs its scenarios in.
+KERNELS: dict[str, tuple[str, ...]] = {"workbench.design._bounds": ("_quad_kernel", "_tracking_kernel"),
+                                       "workbench.rig.closed_loop": ("_run_batch",)}
 
 _proc: subprocess.Popen | None = None
 
@@ -51,15 +51,18 @@ def _index_files(source: Path, kernel: str) -> list[Path]:
 
 def cache_is_cold() -> bool:
     """True when some kernel of :data:`KERNELS` has no cache index newer than its source file."""
-    spec = importlib.util.find_spec(MODULE)
-    if spec is None or not spec.origin:
-        return False
-    source = Path(spec.origin)
-    try:
-        mtime = source.stat().st_mtime
-        return any(not any(f.stat().st_mtime >= mtime for f in _index_files(source, k)) for k in KERNELS)
-    except OSError:
-        return False
+    for module, kernels in KERNELS.items():
+        spec = importlib.util.find_spec(module)
+        if spec is None or not spec.origin:
+            return False
+        source = Path(spec.origin)
+        try:
+            mtime = source.stat().st_mtime
+            if any(not any(f.stat().st_mtime >= mtime for f in _index_files(source, k)) for k in kernels):
+                return True
+        except OSError:
+            return False
+    return False
 
 
 def start() -> bool:
@@ -107,15 +110,27 @@ def stop() -> None:
 
 
 def compile_kernels() -> None:
-    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec):
-    every bound kernel is called with the argument types of a real design, and cached."""
-    from workbench.design import bounds, templates
-    from workbench.design.paper import paper_family, paper_spec
+    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec)
+    and run a short closed-loop batch (the paper's G/F and a PID, 0.2 s): every kernel of
+    :data:`KERNELS` is called with the argument types of a real design and validation, and cached."""
+    import numpy as np
+
+    from workbench.design import QftController, bounds, discretise_filter, templates
+    from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
+    from workbench.design.pid import PidController
+    from workbench.rig import RigParams
+    from workbench.rig.closed_loop import LoopCase, run_closed_loop_batch
 
     spec = paper_spec()
     w = sorted(spec.omegas_rad_s)
     tpl = templates(paper_family(), [w[0], w[-1]], n_edge=20, n_interior=10, max_refine=0)
     bounds(tpl, spec)
+    p = RigParams()
+    lim = (p.duty_min, p.duty_max)
+    controllers = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
+                                 duty_limits=lim),
+                   PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
+    run_closed_loop_batch([LoopCase(p, c, np.full(20, 5000.0), 5000.0) for c in controllers])
 
 
 if __name__ == "__main__":

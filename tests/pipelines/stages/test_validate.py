@@ -67,9 +67,8 @@ def test_the_papers_controller_runs_the_step(tmp_path, scenarios):
         app, ["--store", str(tmp_path / "store"), "validate", vid, "--scenarios", str(scenarios),
               "--baselines", "pid75"])
     assert res.exit_code == 0, res.output
-    # a progress line per closed-loop run, then one per step after them, in this order
-    lines = ["validate step_50kN qft", "validate step_50kN pid75", "validate: metrics", "validate: figures",
-             "validate: recording"]
+    # a progress line per scenario (its controllers run together), then one per step, in this order
+    lines = ["validate step_50kN (qft, pid75)", "validate: metrics", "validate: figures", "validate: recording"]
     at = [res.stderr.find(line) for line in lines]
     assert all(i >= 0 for i in at) and at == sorted(at), res.stderr
     store = Store(tmp_path / "store")

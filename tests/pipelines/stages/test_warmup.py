@@ -16,7 +16,7 @@ def test_a_cold_cache_is_filled_in_the_background_and_then_seen_as_warm(tmp_path
     waited = warmup.wait()
     assert waited > 0 and warmup.wait() == 0.0
     names = {p.name.split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
-    assert {f"_bounds.{k}" for k in warmup.KERNELS} <= names
+    assert {f"{m.rsplit('.', 1)[1]}.{k}" for m, ks in warmup.KERNELS.items() for k in ks} <= names
     assert not warmup.cache_is_cold()
     assert not warmup.start()       # warm: nothing launched
 
@@ -27,18 +27,21 @@ def test_an_index_older_than_its_source_is_cold_and_stop_ends_a_running_compilat
 
     cache = tmp_path / "numba"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))
-    source = Path(importlib.util.find_spec(warmup.MODULE).origin)
     cache.mkdir()
-    for k in warmup.KERNELS:
-        f = cache / f"{source.stem}.{k}-1.py311.nbi"
-        f.write_bytes(b"")
-        old = source.stat().st_mtime - 60
-        os.utime(f, (old, old))
+    files = []
+    for module, kernels in warmup.KERNELS.items():
+        source = Path(importlib.util.find_spec(module).origin)
+        for k in kernels:
+            f = cache / f"{source.stem}.{k}-1.py311.nbi"
+            f.write_bytes(b"")
+            old = source.stat().st_mtime - 60
+            os.utime(f, (old, old))
+            files.append(f)
     assert warmup.cache_is_cold()   # stale: numba would recompile
-    for f in cache.iterdir():
+    for f in files:
         os.utime(f, None)
     assert not warmup.cache_is_cold()
-    (cache / f"{source.stem}.{warmup.KERNELS[0]}-1.py311.nbi").unlink()
+    files[-1].unlink()              # one kernel missing
     assert warmup.cache_is_cold()
     assert warmup.start()
     t0 = time.perf_counter()
