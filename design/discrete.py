@@ -90,6 +90,34 @@ def discretise_filter(sys: control.TransferFunction, ts_s: float, method: str = 
     return DiscreteFilter(tuple(num), tuple(den), float(ts_s), method, prewarp_rad_s)
 
 
+def inverse_tustin(num_z: list[float] | np.ndarray, den_z: list[float] | np.ndarray,
+                   ts_s: float) -> tuple[list[float], list[float]]:
+    """The continuous num(s)/den(s) whose Tustin discretisation at ``ts_s`` is num(z)/den(z)
+    (coefficients highest power first): z = (1 + s ts/2)/(1 - s ts/2), both polynomials brought
+    to the common degree with (1 - s ts/2)^n. Exact as an algebraic map: the response at omega
+    equals the discrete one at the warped frequency (2/ts) atan(omega ts/2). A pole at z = -1 has
+    no continuous equivalent (:class:`SpecError`)."""
+    if not (ts_s > 0 and math.isfinite(ts_s)):
+        raise SpecError("ts_s", ts_s, "a sample period > 0 s")
+    n = max(len(num_z), len(den_z)) - 1
+    plus, minus = np.array([ts_s / 2, 1.0]), np.array([-ts_s / 2, 1.0])
+
+    def sub(c: list[float] | np.ndarray) -> np.ndarray:
+        c = [0.0] * (n + 1 - len(c)) + [float(v) for v in c]
+        out = np.zeros(n + 1)
+        for i, ck in enumerate(c):          # ck multiplies z^(n - i)
+            k = n - i
+            term = np.polymul(np.poly1d(plus) ** k, np.poly1d(minus) ** (n - k)).coeffs
+            out[n + 1 - len(term):] += ck * term
+        return out
+
+    num_s, den_s = np.trim_zeros(sub(num_z), "f"), np.trim_zeros(sub(den_z), "f")
+    if len(den_s) == 0 or abs(den_s[0]) < 1e-12 * np.max(np.abs(den_s)) or len(num_s) > len(den_s):
+        raise SpecError("den_z", list(den_z), "a discrete transfer function without a pole at z = -1 "
+                        "(it has no continuous, inverse Tustin, equivalent)")
+    return [float(v) for v in num_s], [float(v) for v in den_s]
+
+
 def _tf_dict(sys: control.TransferFunction) -> dict:
     return {"num": [float(v) for v in sys.num[0][0]], "den": [float(v) for v in sys.den[0][0]]}
 

@@ -108,31 +108,6 @@ def _polys(name: str, d: object) -> tuple[list[float], list[float], float | None
     return [float(v) for v in num], [float(v) for v in den], (None if ts is None else float(ts))
 
 
-def inverse_tustin(num_z: list[float], den_z: list[float], ts_s: float) -> tuple[list[float], list[float]]:
-    """The continuous num(s)/den(s) whose Tustin discretisation at ``ts_s`` is num(z)/den(z)
-    (coefficients highest power first): z = (1 + s ts/2)/(1 - s ts/2), both polynomials brought
-    to the common degree with (1 - s ts/2)^n. A pole at z = -1 has no continuous equivalent."""
-    import numpy as np
-
-    n = max(len(num_z), len(den_z)) - 1
-    plus, minus = np.array([ts_s / 2, 1.0]), np.array([-ts_s / 2, 1.0])
-
-    def sub(c: list[float]) -> np.ndarray:
-        c = [0.0] * (n + 1 - len(c)) + list(c)
-        out = np.zeros(n + 1)
-        for i, ck in enumerate(c):          # ck multiplies z^(n - i)
-            k = n - i
-            term = np.polymul(np.poly1d(plus) ** k, np.poly1d(minus) ** (n - k)).coeffs
-            out[n + 1 - len(term):] += ck * term
-        return out
-
-    num_s, den_s = np.trim_zeros(sub(num_z), "f"), np.trim_zeros(sub(den_z), "f")
-    if len(den_s) == 0 or abs(den_s[0]) < 1e-12 * np.max(np.abs(den_s)) or len(num_s) > len(den_s):
-        raise CampaignError("a discrete controller with a pole at z = -1 has no continuous (inverse Tustin) "
-                            "equivalent")
-    return [float(v) for v in num_s], [float(v) for v in den_s]
-
-
 @dataclass(frozen=True)
 class ControllerFile:
     """The controller of a file: continuous ``G``/``F`` (``control.TransferFunction``; F may be
@@ -170,6 +145,9 @@ def load_controller(ref: str) -> ControllerFile:
     :class:`PipelineError` naming it."""
     import control
 
+    from workbench.design import SpecError
+    from workbench.design.discrete import inverse_tustin
+
     path = Path(ref)
     controller_file_key(ref)
     try:
@@ -198,6 +176,7 @@ def load_controller(ref: str) -> ControllerFile:
         for name, (num, den, _) in parts.items():
             try:
                 tfs[name] = control.tf(*inverse_tustin(num, den, ts))
-            except CampaignError as exc:
-                raise CampaignError(f"{path}: {name}: {exc}") from None
+            except SpecError:
+                raise CampaignError(f"{path}: {name}: a discrete controller with a pole at z = -1 has no "
+                                    "continuous (inverse Tustin) equivalent") from None
     return ControllerFile(str(path), tfs["G"], tfs.get("F"), ts, discrete)

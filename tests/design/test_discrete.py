@@ -8,6 +8,7 @@ import pytest
 from scipy import signal
 
 from workbench.design import QftController, SpecError, controller_dict, discretise_filter, filter_from_dict
+from workbench.design.discrete import inverse_tustin
 from workbench.design.paper import paper_f, paper_g
 from workbench.rig.base import Controller
 
@@ -148,3 +149,29 @@ def test_state_space_export_reproduces_step(anti_windup, prefilter, replay_state
     nf = (len(c._fb) - 1) + (len(c._fa) - 1)
     assert d["f_a"].shape == (nf, nf) and d["a"].shape == (3 * (len(c._a) - 1),) * 2
     assert all(isinstance(v, float) or isinstance(v, np.ndarray) for v in d.values())
+
+
+def test_inverse_tustin_is_the_inverse_of_tustin():
+    for ts in (0.01, 0.1):
+        g = control.tf([3.0, 2.0, 50.0], [0.01, 1.0, 4.0, 0.0])
+        gd = control.sample_system(g, ts, method="tustin")
+        num, den = inverse_tustin(list(gd.num[0][0]), list(gd.den[0][0]), ts)
+        scale = den[-2] / 4.0          # the continuous pair is unique up to a common factor
+        np.testing.assert_allclose(np.asarray(num) / scale, [0.0, 3.0, 2.0, 50.0][-len(num):], rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(np.asarray(den) / scale, [0.01, 1.0, 4.0, 0.0], rtol=1e-8, atol=1e-9)
+        # and back: its Tustin discretisation is the discrete controller, and the responses agree
+        # at the warped frequency
+        back = control.sample_system(control.tf(num, den), ts, method="tustin")
+        np.testing.assert_allclose(np.asarray(back.num[0][0]) / back.den[0][0][0],
+                                   np.asarray(gd.num[0][0]) / gd.den[0][0][0], rtol=1e-8, atol=1e-12)
+        w = np.array([0.5, 5.0, 20.0])
+        warped = 2 / ts * np.arctan(w * ts / 2)
+        np.testing.assert_allclose(control.frequency_response(control.tf(num, den), w).complex.ravel(),
+                                   control.frequency_response(gd, warped).complex.ravel(), rtol=1e-8)
+
+
+def test_inverse_tustin_refuses_a_pole_at_minus_one_and_a_bad_period():
+    with pytest.raises(SpecError, match="z = -1"):
+        inverse_tustin([1.0], [1.0, 1.0], 0.01)          # 1/(z + 1)
+    with pytest.raises(SpecError, match="ts_s"):
+        inverse_tustin([1.0], [1.0, -0.5], 0.0)

@@ -98,18 +98,6 @@ def test_a_discrete_controller_is_checked_through_its_inverse_tustin(tmp_path):
                 (other, spec_name)
 
 
-def test_inverse_tustin_is_the_inverse_of_tustin():
-    from workbench.pipelines.config.controller import inverse_tustin
-
-    for ts in (0.01, 0.1):
-        g = control.tf([3.0, 2.0, 50.0], [0.01, 1.0, 4.0, 0.0])
-        gd = control.sample_system(g, ts, method="tustin")
-        num, den = inverse_tustin(list(gd.num[0][0]), list(gd.den[0][0]), ts)
-        scale = den[-2] / 4.0          # the continuous pair is unique up to a common factor
-        np.testing.assert_allclose(np.asarray(num) / scale, [0.0, 3.0, 2.0, 50.0][-len(num):], rtol=1e-8, atol=1e-8)
-        np.testing.assert_allclose(np.asarray(den) / scale, [0.01, 1.0, 4.0, 0.0], rtol=1e-8, atol=1e-9)
-
-
 def _one_line_error(result, *needles: str) -> str:
     assert result.exit_code == 1, (result.exit_code, result.output, result.exception)
     assert "Traceback" not in result.output
