@@ -5,7 +5,7 @@ A spec is a frozen dataclass, validated on construction; :meth:`Spec.from_dict` 
 (naming the field, the range and the value). Example TOML::
 
     omegas_rad_s = [0.01, 0.1, 1, 10, 100]
-    robust_stability_m = 1.4
+    robust_stability_m = 1.4                 # or { value = 1.4, omegas_rad_s = [...] }
     sensitivity = 1.2                        # or { num = [...], den = [...] }, { points = [[w, m], ...] },
                                              # each optionally with its own omegas_rad_s = [...]
     ts_s = 0.01
@@ -379,7 +379,9 @@ _WEIGHT_FIELDS = ("sensitivity", "input_disturbance", "control_effort")
 class Spec:
     """A QFT design spec (see the module docstring for units and the TOML form).
 
-    ``robust_stability_m``: |L/(1+L)| <= M; ``sensitivity``: |1/(1+L)| <= W;
+    ``robust_stability_m``: |L/(1+L)| <= M (a number, or ``{value = M, omegas_rad_s = [...]}``:
+    its own design frequencies, kept in ``robust_stability_omegas_rad_s``, which is not a key of
+    the TOML form); ``sensitivity``: |1/(1+L)| <= W;
     ``input_disturbance``: |P/(1+L)| <= W (N/duty); ``control_effort``: |G/(1+L)| <= W
     (duty/N); ``tracking``: :class:`Tracking`; ``ts_s``: sample period for discretisation and
     the cost of feedback.
@@ -396,8 +398,10 @@ class Spec:
     control_effort: Weight | None = None
     tracking: Tracking | None = None
     ts_s: float = 0.01
+    robust_stability_omegas_rad_s: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        self._coerce_robust_stability()
         for name in _WEIGHT_FIELDS:
             object.__setattr__(self, name, Weight.coerce(getattr(self, name), name))
         if isinstance(self.tracking, dict):
@@ -438,14 +442,40 @@ class Spec:
             raise SpecError("omegas_rad_s", max(self.omegas_rad_s),
                             f"frequencies below the Nyquist frequency pi/ts_s = {math.pi / self.ts_s:g} rad/s")
 
+    def _coerce_robust_stability(self) -> None:
+        """``robust_stability_m`` given as ``{value = M, omegas_rad_s = [...]}``: M, and its own
+        frequencies in ``robust_stability_omegas_rad_s``."""
+        m = self.robust_stability_m
+        if isinstance(m, dict):
+            for key in m:
+                if key not in ("value", "omegas_rad_s"):
+                    raise SpecError(f"robust_stability_m.{key}", m[key], "one of the keys value, omegas_rad_s")
+            if "value" not in m:
+                raise SpecError("robust_stability_m", m, "a number M, or a table {value = M, omegas_rad_s = [...]}")
+            if "omegas_rad_s" in m and self.robust_stability_omegas_rad_s is not None:
+                raise SpecError("robust_stability_omegas_rad_s", self.robust_stability_omegas_rad_s,
+                                "not given beside robust_stability_m.omegas_rad_s")
+            object.__setattr__(self, "robust_stability_m", m["value"])
+            if "omegas_rad_s" in m:
+                object.__setattr__(self, "robust_stability_omegas_rad_s", m["omegas_rad_s"])
+        if self.robust_stability_omegas_rad_s is not None:
+            if self.robust_stability_m is None:
+                raise SpecError("robust_stability_omegas_rad_s", self.robust_stability_omegas_rad_s,
+                                "frequencies of a robust_stability_m that is set")
+            object.__setattr__(self, "robust_stability_omegas_rad_s",
+                               _omegas(self.robust_stability_omegas_rad_s, "robust_stability_m.omegas_rad_s"))
+
     def _own_omegas(self) -> list[tuple[float, ...] | None]:
-        return [getattr(getattr(self, n), "omegas_rad_s", None) for n in _WEIGHT_FIELDS + ("tracking",)]
+        return [self.robust_stability_omegas_rad_s] + [getattr(getattr(self, n), "omegas_rad_s", None)
+                                                        for n in _WEIGHT_FIELDS + ("tracking",)]
 
     def applies(self, name: str, omega_rad_s: np.ndarray) -> np.ndarray:
         """Where spec ``name`` is bounded and checked: inside the range of its own frequencies,
-        everywhere without (robust stability always)."""
+        everywhere without."""
         omega = np.asarray(omega_rad_s, dtype=float)
-        item = None if name == "robust_stability" else getattr(self, name)
+        if name == "robust_stability":
+            return _in_range(self.robust_stability_omegas_rad_s, omega)
+        item = getattr(self, name)
         if item is None:
             return np.ones(omega.shape, dtype=bool)
         return item.applies(omega)
@@ -462,7 +492,8 @@ class Spec:
 
     @staticmethod
     def valid_keys() -> list[str]:
-        return [f.name for f in fields(Spec)]
+        """The keys of the TOML / dict form (robust stability's own frequencies go in its table)."""
+        return [f.name for f in fields(Spec) if f.name != "robust_stability_omegas_rad_s"]
 
     @property
     def spec_names(self) -> list[str]:
@@ -506,7 +537,9 @@ class Spec:
         """A plain, JSON- and TOML-safe dict; ``Spec.from_dict(s.to_dict()) == s``."""
         out: dict = {"omegas_rad_s": list(self.omegas_rad_s), "ts_s": self.ts_s}
         if self.robust_stability_m is not None:
-            out["robust_stability_m"] = self.robust_stability_m
+            out["robust_stability_m"] = (self.robust_stability_m if self.robust_stability_omegas_rad_s is None else
+                                         {"value": self.robust_stability_m,
+                                          "omegas_rad_s": list(self.robust_stability_omegas_rad_s)})
         for name in _WEIGHT_FIELDS:
             w = getattr(self, name)
             if w is not None:

@@ -85,3 +85,59 @@ def test_paper_spec():
     s = paper_spec()
     assert s.robust_stability_m == 1.4 and s.sensitivity.value == 1.2
     assert len(s.omegas_rad_s) == 9
+
+
+def test_robust_stability_carries_its_own_design_frequencies():
+    import math
+
+    from workbench.design import bounds, templates
+    from workbench.design.family_text import family_from_dict
+
+    text = """
+omegas_rad_s = [0.05, 50.0]
+robust_stability_m = { value = 1.5, omegas_rad_s = [0.5, 5.0] }
+sensitivity = 2.0
+"""
+    spec = Spec.from_toml(text)
+    assert spec.robust_stability_m == 1.5 and spec.robust_stability_omegas_rad_s == (0.5, 5.0)
+    assert spec.omegas_rad_s == (0.05, 0.5, 5.0, 50.0)        # the common list and its own
+    assert list(spec.applies("robust_stability", np.array([0.05, 0.5, 2.0, 5.0, 50.0]))) == \
+        [False, True, True, True, False]
+    assert list(spec.applies("sensitivity", np.array([0.05, 50.0]))) == [True, True]
+    # the table form round-trips; the flat form stays flat (the paper's spec dict is unchanged)
+    assert spec.to_dict()["robust_stability_m"] == {"value": 1.5, "omegas_rad_s": [0.5, 5.0]}
+    assert Spec.from_dict(spec.to_dict()) == spec
+    assert paper_spec().to_dict()["robust_stability_m"] == paper_spec().robust_stability_m
+    assert paper_spec().robust_stability_omegas_rad_s is None
+    # robust stability alone may give the design frequencies
+    assert Spec.from_dict({"robust_stability_m": {"value": 1.2, "omegas_rad_s": [2.0, 1.0]}}).omegas_rad_s == (1.0, 2.0)
+    # bounded inside its range only: one plant 2/(s + 1), at -180 deg |L/(1 + L)| <= M forbids
+    # g in (M/(M + 1), M/(M - 1)) for L = -g
+    fam = family_from_dict({"plant": "k/(s + a)", "params": {"k": 2.0, "a": 1.0}})
+    tpl = templates(fam, spec.omegas_rad_s, n_edge=2, n_interior=0, max_refine=0)
+    b = bounds(tpl, spec)
+    i = int(np.argmin(np.abs(b.phases_deg + 180)))
+    m = 1.5
+    for k, om in enumerate(b.omegas_rad_s):
+        ivs = b.at("robust_stability", k, i)
+        if 0.5 <= om <= 5.0:
+            (lo, hi), = ivs
+            assert lo == pytest.approx(20 * math.log10(m / (m + 1)), abs=1e-9)
+            assert hi == pytest.approx(20 * math.log10(m / (m - 1)), abs=1e-9)
+        else:
+            assert ivs == []
+        assert b.at("sensitivity", k, i)                       # which applies everywhere
+
+
+@pytest.mark.parametrize("d, field", [
+    ({"omegas_rad_s": [1.0], "robust_stability_m": {"value": 1.2, "omegas_rad_s": [-1.0]}},
+     "robust_stability_m.omegas_rad_s"),
+    ({"omegas_rad_s": [1.0], "robust_stability_m": {"value": 0.9, "omegas_rad_s": [1.0]}}, "robust_stability_m"),
+    ({"omegas_rad_s": [1.0], "robust_stability_m": {"omegas_rad_s": [1.0]}}, "robust_stability_m"),
+    ({"omegas_rad_s": [1.0], "robust_stability_m": {"value": 1.2, "omega": [1.0]}}, "robust_stability_m.omega"),
+    ({"omegas_rad_s": [1.0], "robust_stability_omegas_rad_s": [1.0]}, "robust_stability_omegas_rad_s"),
+])
+def test_bad_robust_stability_tables_name_the_key(d, field):
+    with pytest.raises(SpecError) as exc:
+        Spec.from_dict(d)
+    assert exc.value.field == field
