@@ -6,11 +6,17 @@ admissible gains are exactly the complement of the bound intervals shifted by th
 magnitude: the union over frequencies is sorted, and the lowest admissible gap whose gain (its
 lower edge plus ``margin_db``, or its middle if narrower than twice that) gives a stable nominal
 closed loop (and, with a decay-rate intent, the box corners too) is taken -- the cost grows
-with k. The objective is then the cost of feedback (:class:`FeedbackCost`) of that controller.
+with k. The objective is then :func:`cost_objective` of the cost of feedback
+(:class:`FeedbackCost`) of that controller: the cost itself up to ``COST_KNEE`` (400 duty per N),
+bent below 2 ``COST_KNEE`` above.
 
 A shape with no such gain is infeasible and scores ``INFEASIBLE`` (1e3) plus its least total
 violation (dB summed over the forbidden intervals) over up to 64 candidate gains: evenly picked
-among the distinct edges of its intervals, clipped to +-400 dB.
+among the distinct edges of its intervals, clipped to +-400 dB. Both parts are scale-free: the
+violation is in dB relative to the bounds, and every feasible objective is below 800 < 1e3
+whatever the cost, so the ranking is feasibility first, then cost, for a plant of any gain (a
+plant of gain 1 N per duty needs costs of 1e2 to 1e4 duty per N; the paper's, of about 1e4 N per
+duty, below 1).
 
 :func:`evaluate` takes a batch of shapes (B, d); a single shape is a batch of one, and a row
 gives the same objective to the last bit in any batch (the coefficients are built row by row
@@ -29,10 +35,32 @@ from workbench.design._check import tf_coeffs
 from workbench.design.family import PlantFamily, is_parametric
 from workbench.design.loopshape_structure import ControllerStructure, batch_shape_polys, shape_box
 
-#: Objective offset of an infeasible shape (plus its least violation in dB).
+#: Objective offset of an infeasible shape (plus its least violation in dB): above the objective
+#: of every feasible shape, whatever its cost (see :func:`cost_objective`).
 INFEASIBLE = 1e3
+#: Cost of feedback (duty per N) up to which the objective of a feasible shape is its cost; above
+#: it the objective bends below 2 ``COST_KNEE`` < ``INFEASIBLE`` (:func:`cost_objective`).
+COST_KNEE = 400.0
 #: Gain (dB) taken when no bound forbids any loop gain at all.
 _FREE_GAIN_DB = -60.0
+
+
+def cost_objective(cost: np.ndarray) -> np.ndarray:
+    """The objective of feasible shapes of cost of feedback ``cost`` (duty per N): the cost itself
+    up to ``COST_KNEE`` = c0, 2 c0 - c0^2 / cost above -- increasing, continuous with its slope
+    at c0, and below 2 c0 < ``INFEASIBLE`` for every cost. Above c0 a step of the objective is a
+    relative step of the cost times c0 / cost (1e-9 of the objective, the searches' tolerance,
+    resolves 1e-13 of a cost of 1e4 duty per N, 4e-9 of one of 1e6)."""
+    c = np.asarray(cost, dtype=float)
+    return np.where(c <= COST_KNEE, c, 2 * COST_KNEE - COST_KNEE ** 2 / np.maximum(c, COST_KNEE))
+
+
+def objective_cost(objective: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`cost_objective` on feasible objectives (< 2 ``COST_KNEE``); an
+    infeasible objective (>= ``INFEASIBLE``) is returned unchanged."""
+    f = np.asarray(objective, dtype=float)
+    bent = (f > COST_KNEE) & (f < INFEASIBLE)
+    return np.where(bent, COST_KNEE ** 2 / np.maximum(2 * COST_KNEE - np.where(bent, f, 0.0), 1e-300), f)
 
 
 def horner(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -292,7 +320,7 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     f = np.full(B, np.nan)
     good = np.nonzero(np.isfinite(k_out))[0]
     if len(good):
-        f[good] = cost.batch(num[good] * _gain_factor(k_out[good])[:, None], den[good])
+        f[good] = cost_objective(cost.batch(num[good] * _gain_factor(k_out[good])[:, None], den[good]))
     for b in np.nonzero(np.isnan(f))[0]:
         f[b] = INFEASIBLE + _least_violation(lo[b], hi[b], int(n_valid[b]))
     return f, k_out

@@ -11,7 +11,8 @@ shape box of a :class:`LoopProblem` and returns a :class:`SearchOutcome`; an opt
   Nelder-Mead on the exact objective from the best (settings :data:`FAST_DEFAULTS`).
 * ``de``: ``scipy.optimize.differential_evolution`` over (shape, log gain) -- the gain is a
   decision variable here, so its objective is the cost where every bound is met with
-  ``margin_db`` to spare and the nominal loop is stable, else 1e3 plus the summed bound
+  ``margin_db`` to spare and the nominal loop is stable (as
+  :func:`~workbench.design.loopshape_objective.cost_objective`), else 1e3 plus the summed bound
   violation (+ 50 when only stability fails); for comparison with the exact-gain search.
 """
 
@@ -26,7 +27,15 @@ import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
 
-from workbench.design.loopshape_objective import INFEASIBLE, FeedbackCost, LoopProblem, evaluate, stable
+from workbench.design.loopshape_objective import (
+    INFEASIBLE,
+    FeedbackCost,
+    LoopProblem,
+    cost_objective,
+    evaluate,
+    objective_cost,
+    stable,
+)
 from workbench.design.loopshape_structure import batch_shape_polys
 
 #: Settings of ``method="sobol_nm"``: ``n_init`` Sobol points, Nelder-Mead from the best
@@ -36,7 +45,7 @@ SOBOL_NM_DEFAULTS: dict[str, int] = {"n_init": 1024, "n_starts": 6, "maxfev": 15
 #: Settings of ``method="fast"``: ``n_init`` Sobol points, ``n_starts`` side-by-side
 #: (1, ``batch``) evolution strategies for ``n_iter`` generations (step multiplied by 1.5 on
 #: success, by ``shrink`` otherwise; after ``prune_after`` generations a start worse than
-#: ``prune_ratio`` times the best is dropped), the cost on an ``n_theta``-point Tustin grid, up
+#: ``prune_ratio`` times the best's cost is dropped), the cost on an ``n_theta``-point Tustin grid, up
 #: to ``max_gaps`` admissible gain gaps tried per shape, then Nelder-Mead on the exact objective
 #: (``nm_maxfev`` evaluations) from the best ``n_polish``.
 FAST_DEFAULTS: dict[str, int | float] = {
@@ -138,8 +147,9 @@ def fast(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict,
         fx[a[imp]] = fb[imp]
         step[a] = np.where(imp, np.minimum(step[a] * 1.5, 0.5), step[a] * o["shrink"])
         active &= step >= 1e-4
-        if it >= o["prune_after"]:
-            active &= fx <= o["prune_ratio"] * fx.min()
+        if it >= o["prune_after"]:   # a ratio of costs (of objectives where infeasible)
+            fr = objective_cost(fx)
+            active &= fr <= o["prune_ratio"] * fr.min()
         _report(progress, 0.9 * (it + 1) / int(o["n_iter"]))
     if not o["nm_maxfev"]:
         i = int(np.argmin(fx))
@@ -176,7 +186,7 @@ def de(prob: LoopProblem, seed: int, x_warm: np.ndarray | None, options: dict, *
             return INFEASIBLE + float(viol)
         if not stable(prob, num, den)[0]:
             return INFEASIBLE + 50.0
-        return float(prob.cost.batch(num, den)[0])
+        return float(cost_objective(prob.cost.batch(num, den))[0])
 
     bnds = list(zip(np.r_[prob.lo, k_lo], np.r_[prob.hi, k_hi], strict=True))
     opts = {"seed": seed, **options}
