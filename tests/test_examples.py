@@ -1,9 +1,10 @@
 """The classical QFT problems of ``examples/``: each family TOML and spec TOML is designed
 (templates, bounds, loop shaping, prefilter) and the design passes the dense check over the family.
 
-Kept fast with coarse templates (40 points per box edge, no refinement) and a reduced ``fast``
-loop-shaping search; the check is the full one (600 frequencies, the family's edges and 100
-interior plants, the step responses)."""
+Each example is designed with its natural (textbook) gains and the structure its README names:
+the default one (``paper``) unless stated. Kept fast with coarse templates (40 points per box
+edge, no refinement) and a reduced ``fast`` loop-shaping search; the check is the full one (600
+frequencies, the family's edges and 100 interior plants, the step responses)."""
 
 from __future__ import annotations
 
@@ -17,10 +18,13 @@ import numpy as np
 import pytest
 
 from workbench.design import CheckGrid, Spec, bounds, loopshape, prefilter, templates, tf_coeffs
+from workbench.design.loopshape_objective import INFEASIBLE
 from workbench.pipelines.io.families import load_family_file
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 NAMES = ("parametric_second_order", "integrator_tracking", "delay_first_order")
+#: The loop-shaping structure of each example (its README says why when it is not the default).
+STRUCTURES = {"parametric_second_order": "pi_lead", "integrator_tracking": None, "delay_first_order": None}
 
 
 def test_every_example_folder_has_its_files():
@@ -28,6 +32,10 @@ def test_every_example_folder_has_its_files():
     for name in NAMES:
         readme = (EXAMPLES / name / "README.md").read_text()
         assert "Source" in readme and "workbench design" in readme
+        structure = STRUCTURES[name]
+        assert (structure is None) == ("--structure" not in readme), name
+        if structure is not None:
+            assert f"--structure {structure}" in readme
 
 
 def _design(name: str):
@@ -35,8 +43,9 @@ def _design(name: str):
     spec = Spec.from_toml(EXAMPLES / name / "spec.toml")
     tpl = templates(family, spec.omegas_rad_s, n_edge=40, n_interior=20, max_refine=0)
     bnd = bounds(tpl, spec)
-    shaped = loopshape(bnd, family, spec, structure="pi_lead", method="fast",
-                       fast_options={"n_init": 256, "n_starts": 4, "n_iter": 30})
+    structure = {} if STRUCTURES[name] is None else {"structure": STRUCTURES[name]}
+    shaped = loopshape(bnd, family, spec, method="fast", fast_options={"n_init": 256, "n_starts": 4, "n_iter": 30},
+                       **structure)
     pf = prefilter(family, shaped.G, spec, grid=CheckGrid.of(family, spec)) if spec.tracking is not None else None
     return family, spec, info, shaped, pf
 
@@ -46,6 +55,11 @@ def _design(name: str):
 def test_an_example_is_designed_and_passes_the_check(name, tmp_path):
     family, spec, info, shaped, pf = _design(name)
     assert info["kind"] == "parametric"
+    assert shaped.structure == (STRUCTURES[name] or "paper")
+    # the natural gains: the designed loop needs costs of feedback far above the objective's
+    # infeasibility offset (1e3) for the integrator; it is designed all the same
+    if name == "integrator_tracking":
+        assert shaped.cost > INFEASIBLE
     assert shaped.check is not None and shaped.check.passed, [r.spec for r in shaped.check.failed()]
     final = pf.check if pf is not None else shaped.check      # G and F, or G alone (no tracking spec)
     assert final is not None and final.passed, [(r.spec, r.value, r.limit) for r in final.failed()]

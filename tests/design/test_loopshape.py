@@ -173,3 +173,40 @@ def test_a_start_shape_joins_the_search_and_is_never_lost():
     assert evaluate(prob, encode(st, res.shape))[0][0] <= f_start
     with pytest.raises(SpecError):
         encode(st, ShapeParams(real_zeros=(1.0, 2.0)))
+
+
+def test_the_objective_is_scale_free_in_the_plant_gain():
+    """The paper's family with its gains divided by 1000 (a plant of the textbooks' gain): the
+    same bounds on the loop, so the same shapes are feasible, each 60 dB more controller gain and
+    1000 times the cost of feedback -- far above the infeasibility offset, and still ranked
+    feasible first and by cost, as on the paper's scale."""
+    from workbench.design import p2_family
+    from workbench.design.loopshape_objective import COST_KNEE, cost_objective, objective_cost
+    from workbench.design.paper import PAPER_TP1_RANGE_S, PAPER_TP2_RANGE_S
+
+    fam, spec = paper_family(), paper_spec()
+    lo_k, hi_k = fam.param_ranges["k"]
+    small = p2_family((float(lo_k) / 1000, float(hi_k) / 1000), PAPER_TP1_RANGE_S, PAPER_TP2_RANGE_S)
+    st = CONTROLLER_STRUCTURES["paper"]
+    probs = []
+    for f in (fam, small):
+        tpl = templates(f, spec.omegas_rad_s, n_edge=40, n_interior=20, max_refine=0)
+        probs.append(LoopProblem(bounds(tpl, spec), f, spec.ts_s, st, 0.3, 3.3))
+    rng = np.random.default_rng(3)
+    X = probs[0].lo + (probs[0].hi - probs[0].lo) * rng.random((400, len(probs[0].lo)))
+    (f_big, k_big), (f_small, k_small) = (evaluate(p, X) for p in probs)
+    ok = np.isfinite(k_big)
+    assert np.array_equal(ok, np.isfinite(k_small)) and 10 < ok.sum() < len(X)
+    np.testing.assert_allclose(k_small[ok] - k_big[ok], 60.0, atol=1e-6)
+    cost_big, cost_small = objective_cost(f_big[ok]), objective_cost(f_small[ok])
+    np.testing.assert_allclose(cost_small, 1000 * cost_big, rtol=1e-6)
+    assert cost_small.max() > INFEASIBLE                  # feasible costs beyond the offset ...
+    assert f_small[ok].max() < 2 * COST_KNEE < INFEASIBLE <= f_small[~ok].min()   # ... rank first
+    assert np.array_equal(np.argsort(f_small[ok], kind="stable"), np.argsort(cost_big, kind="stable"))
+    np.testing.assert_allclose(f_small[~ok], f_big[~ok], atol=1e-6)   # the violations are in dB
+    # the objective: the cost itself up to the knee (the paper's values unchanged), increasing,
+    # bounded below 2 * COST_KNEE, and inverted by objective_cost
+    c = np.array([0.0, 0.5, COST_KNEE, 1e3, 1e6, 1e300])
+    f = cost_objective(c)
+    assert np.array_equal(f[:3], c[:3]) and np.all(np.diff(f) > 0) and f[-1] <= 2 * COST_KNEE
+    np.testing.assert_allclose(objective_cost(f[:5]), c[:5], rtol=1e-9)
