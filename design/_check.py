@@ -287,7 +287,8 @@ def check(family: PlantFamily, G: control.TransferFunction, F: control.TransferF
     if spec.robust_stability_m is not None:
         v = tdb
         lim = np.full_like(v, 20 * math.log10(spec.robust_stability_m) + tol_db)
-        # (robust stability applies at every frequency)
+        # inside the range of its own design frequencies when it has them, else everywhere
+        lim[~spec.applies("robust_stability", w)] = np.inf
         rows.append(_upper_row("robust_stability", v, lim, w, samples))
         freq_cols["t_max_db"] = tdb_max
         freq_cols["robust_stability_limit_db"] = lim[:, 0]

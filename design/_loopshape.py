@@ -186,8 +186,15 @@ def loopshape(bounds: Bounds, family: PlantFamily, spec: Spec, *,
             f_best, k_db = float(f_arr[0]), (None if np.isnan(k_arr[0]) else float(k_arr[0]))
         n_evals += prob.n_evals
         if k_db is None:
-            raise DesignError(f"no {st.name} controller meets the bounds (least violation "
-                              f"{f_best - INFEASIBLE:.3g} dB)", reason="no_feasible_controller")
+            violation = f_best - INFEASIBLE
+            if violation > 0:
+                why = f"least violation {violation:.3g} dB"
+            else:   # a gain meets every bound, but no such gain passes the stability test
+                decay = (f" and its poles (nominal and box corners) left of -{min_decay_rate_1_s:g} 1/s"
+                         if min_decay_rate_1_s > 0 else "")
+                why = (f"the bounds can be met, but not with a stable nominal closed loop{decay}; try "
+                       + ("a smaller min_decay_rate_1_s or " if min_decay_rate_1_s > 0 else "") + "another structure")
+            raise DesignError(f"no {st.name} controller meets the bounds ({why})", reason="no_feasible_controller")
         sp = decode(st, x_best)
         gain = 10 ** (k_db / 20)
         G = controller_tf(st, gain, sp)

@@ -228,3 +228,25 @@ def test_step_responses_are_scipy_step_per_system():
         np.testing.assert_allclose(step_response(num, den, t), ref, rtol=1e-12, atol=1e-15)
     with pytest.raises(ValueError):
         step_responses(nums[:1], dens[:1], np.geomspace(0.1, 5, 50))   # not uniform from 0
+
+
+def test_robust_stability_with_its_own_frequencies_is_checked_only_there():
+    """The paper's G/F violate robust stability (|T| peaks above M); limited to a band below the
+    peak the same controller passes it, and the per-frequency limit is infinite outside."""
+    import dataclasses
+
+    fam, spec = paper_family(), paper_spec()
+    everywhere = check(fam, paper_g(), paper_f(), spec)
+    row = {r.spec: r for r in everywhere.rows}["robust_stability"]
+    assert not row.passed and row.omega_rad_s is not None
+    band = (min(spec.omegas_rad_s), row.omega_rad_s / 3)
+    limited = dataclasses.replace(spec, robust_stability_omegas_rad_s=band)
+    rep = check(fam, paper_g(), paper_f(), limited)
+    r2 = {r.spec: r for r in rep.rows}["robust_stability"]
+    assert r2.passed and r2.value < row.value and band[0] <= r2.omega_rad_s <= band[1]
+    lim = rep.per_frequency["robust_stability_limit_db"].to_numpy()
+    inside = limited.applies("robust_stability", rep.per_frequency["omega_rad_s"].to_numpy())
+    assert np.all(np.isinf(lim[~inside])) and np.all(np.isfinite(lim[inside])) and inside.any() and (~inside).any()
+    # the other rows are the same computation
+    others = {r.spec: r.value for r in everywhere.rows if r.spec != "robust_stability"}
+    assert others == {r.spec: r.value for r in rep.rows if r.spec != "robust_stability"}

@@ -224,3 +224,12 @@ def test_the_objective_is_scale_free_in_the_plant_gain():
     f = cost_objective(c)
     assert np.array_equal(f[:3], c[:3]) and np.all(np.diff(f) > 0) and f[-1] <= 2 * COST_KNEE
     np.testing.assert_allclose(objective_cost(f[:5]), c[:5], rtol=1e-9)
+
+
+def test_a_decay_rate_no_loop_reaches_says_so():
+    from workbench.design import DesignError
+
+    with pytest.raises(DesignError, match="can be met, but not with a stable nominal closed loop and its poles") as e:
+        loopshape(design_bounds(), paper_family(), paper_spec(), structure="pi", min_decay_rate_1_s=1e4,
+                  n_init=64, n_starts=1, maxfev=40, verify=False, n_extra_omega=0)
+    assert "min_decay_rate_1_s" in str(e.value) and "-10000 1/s" in str(e.value)
