@@ -222,7 +222,8 @@ def _scenario_runs(sc: Scenario, rig_params, r, factories, progress_factory):
         with (progress_factory or no_progress)(f"validate {sc.name} ({', '.join(controllers)})") as cb:
             recs = run_closed_loop_batch([LoopCase(rig_params, c, r, sc.preload_n, seed=sc.seed, noise=sc.noise,
                                                    limits=limits) for c in controllers.values()])
-            cb(len(r), len(r))
+            if cb is not None:
+                cb(len(r), len(r))
         return [(name, rec, start_ns, rig_id) for name, rec in zip(controllers, recs, strict=True)]
     out = []
     for name, ctrl in controllers.items():

@@ -119,6 +119,7 @@ def compile_kernels() -> None:
     from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
     from workbench.design.pid import PidController
     from workbench.rig import RigParams
+    from workbench.rig.base import ExportsStateSpace
     from workbench.rig.closed_loop import LoopCase, run_closed_loop_batch
 
     spec = paper_spec()
@@ -127,7 +128,7 @@ def compile_kernels() -> None:
     bounds(tpl, spec)
     p = RigParams()
     lim = (p.duty_min, p.duty_max)
-    controllers = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
+    controllers: list[ExportsStateSpace] = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
                                  duty_limits=lim),
                    PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
     run_closed_loop_batch([LoopCase(p, c, np.full(20, 5000.0), 5000.0) for c in controllers])

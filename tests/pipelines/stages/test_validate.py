@@ -93,3 +93,33 @@ def test_unknown_baseline_and_bad_scenario_file(tmp_path, scenarios):
     bad.write_text('[[scenario]]\nname = "x"\nstiffness_n_per_m = 50000.0\nramp = true\n')
     res = runner.invoke(app, ["--store", str(tmp_path / "store"), "validate", vid, "--scenarios", str(bad)])
     assert res.exit_code == 1 and "unknown key 'scenario[0].ramp'" in res.output
+
+
+def test_the_stage_runs_without_progress_and_each_run_equals_its_own_closed_loop(tmp_path, scenarios):
+    """Called from Python (no progress bars), the scenario's controllers run together in the batch
+    kernel; each recording equals the controller's own stepped closed loop."""
+    import dataclasses
+
+    import numpy as np
+
+    from workbench.pipelines.config.campaign import ValidateOptions
+    from workbench.pipelines.config.scenarios import load_scenarios
+    from workbench.pipelines.stages.validate import controller_factories, scenario_limits, validate
+    from workbench.rig import RigParams, SimulatedRig
+    from workbench.rig.loop import run_closed_loop
+
+    store = Store(tmp_path / "store")
+    vid = _design_version(store, paper_g(), paper_f(), "api")
+    res = validate(store, vid, ValidateOptions(scenarios=str(scenarios), baselines=("pid75",)))
+    assert res.status == "complete"
+    v = Store(tmp_path / "store").load(res.id)
+    assert set(v.tables["metrics"]["controller"]) == {"qft", "pid75"}
+    (sc,) = load_scenarios(str(scenarios))
+    p = dataclasses.replace(RigParams(), stiffness_n_per_m=sc.stiffness_n_per_m)
+    r, _ = sc.setpoint(p.ts_s)
+    rec = v.recordings["validation"]
+    for name, make in controller_factories(store.load(vid), ("pid75",), p.ts_s, (p.duty_min, p.duty_max)).items():
+        ref = run_closed_loop(SimulatedRig(p, seed=sc.seed, noise=sc.noise), make(), r, preload_n=sc.preload_n,
+                              supervisor=scenario_limits(sc, p), compiled=False)
+        np.testing.assert_allclose(np.asarray(rec[f"/{sc.name}/{name}/rig/load_cell/force"])[:, 1], ref["force_n"],
+                                   rtol=1e-9, atol=1e-9)
