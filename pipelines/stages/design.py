@@ -118,22 +118,25 @@ DESIGN_STEPS = ("templates", "bounds", "loop shaping", "prefilter", "check")
 
 
 def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool = False,
-           progress_factory=None) -> StageResult:
+           progress_factory=None, before_compute=None) -> StageResult:
     """Design G and F for the family; one store version with bounds, templates, controller and checks
     (the figures are drawn by the report from these tables).
 
     ``progress_factory`` (see :mod:`workbench.pipelines.stages.engine`) gets one progress line per
-    step of :data:`DESIGN_STEPS` (loop shaping one per round: its search and its check)."""
+    step of :data:`DESIGN_STEPS` (loop shaping one per round: its search and its check).
+    ``before_compute()``, if given, is called when the design is computed (not on a cache hit),
+    before it starts: ``workbench run`` waits there for the kernels it compiles in the background
+    (:mod:`workbench.pipelines.stages.warmup`)."""
     source, inputs = family_source(store, family_ref)
     params = {"family": source, **spec_key(options.spec), "structure": options.structure, "seed": options.seed}
     return execute(store, STAGE_DEF, params, inputs,
-                   lambda: _compute(store, family_ref, options, progress_factory), force=force)
+                   lambda: _compute(store, family_ref, options, progress_factory, before_compute), force=force)
 
 
-def _compute(store: Store, family_ref: str, options: DesignOptions, progress_factory=None) -> Artefacts:
-    from workbench.pipelines.stages import warmup
-
-    warmup.wait()   # the kernels a first run compiles in the background (see warmup)
+def _compute(store: Store, family_ref: str, options: DesignOptions, progress_factory=None,
+             before_compute=None) -> Artefacts:
+    if before_compute is not None:
+        before_compute()
     with steps(progress_factory, "design") as step:
         return _design(store, family_ref, options, step)
 

@@ -95,6 +95,7 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
 
 def _run(store: Store, campaign: Campaign, summary: RunSummary, force: tuple[str, ...], progress_factory,
          report_dir: Path | None) -> RunSummary:
+    from workbench.pipelines.stages import warmup
     from workbench.pipelines.stages.acquire import acquire
     from workbench.pipelines.stages.design import design
     from workbench.pipelines.stages.identify import identify
@@ -118,7 +119,7 @@ def _run(store: Store, campaign: Campaign, summary: RunSummary, force: tuple[str
                                              force="identify" in force, progress_factory=progress_factory))
     summary.results.append(idn)
     dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force,
-                                         progress_factory=progress_factory))
+                                         progress_factory=progress_factory, before_compute=warmup.wait))
     summary.results.append(dsg)
     val = timed("validate", lambda: validate(store, dsg.id, campaign.validate, force="validate" in force,
                                              progress_factory=progress_factory))

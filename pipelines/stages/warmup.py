@@ -4,11 +4,14 @@ numba compiles a kernel the first time it is called and keeps the machine code i
 cache; on a fresh clone the first ``workbench run`` pays every compilation, and the QFT bound
 kernels (two parallel ones among them) are most of it: about 20 s of CPU. They are needed only
 when the design stage starts, after the acquisition and the identification, which keep one core
-busy. So :func:`start` launches, when their cache is empty, one background process (this module
-run as a script) that compiles them by computing the bounds of a small problem: the same
-kernels with the same argument types as a real design, written to the same cache. The design
-stage calls :func:`wait` before it computes (it then loads the kernels from the cache instead of
-compiling them a second time); the campaign calls :func:`stop` at its end.
+busy. So :func:`start` launches, when their cache is empty, one background process (the script
+:data:`COMPILER`) that compiles them by computing the bounds of a small problem: the same
+kernels with the same argument types as a real design, written to the same cache. The campaign
+has the design stage call :func:`wait` before it computes (it then loads the kernels from the
+cache instead of compiling them a second time; on a cache hit it does not wait) and calls
+:func:`stop` at its end. No stage imports this module: its strings name the rig's closed loop,
+which the provenance scanner counts as an import, and the design's code version must not cover
+the rig.
 
 Whether the cache is empty is read from numba's index files next to the module (or under
 ``NUMBA_CACHE_DIR``), without importing numba: a warm start pays nothing for the check. The
@@ -31,6 +34,10 @@ log = logging.getLogger(__name__)
 #: compile) and the parallel closed-loop batch kernel the validate stage runs its scenarios in.
 KERNELS: dict[str, tuple[str, ...]] = {"workbench.design._bounds": ("_quad_kernel", "_tracking_kernel"),
                                        "workbench.rig.closed_loop": ("_run_batch",)}
+
+#: The script the background process runs (named, not imported: the design stage's code version,
+#: which covers what this module imports, must not include the rig's closed loop it compiles).
+COMPILER = "workbench.pipelines.stages._compile_kernels"
 
 _proc: subprocess.Popen | None = None
 
@@ -72,7 +79,7 @@ def start() -> bool:
         return True
     if not cache_is_cold():
         return False
-    _proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL,
+    _proc = subprocess.Popen([sys.executable, "-m", COMPILER], stdin=subprocess.DEVNULL,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log.info("numba cache cold: compiling the design's kernels in the background (pid %d)", _proc.pid)
     return True
@@ -107,32 +114,3 @@ def stop() -> None:
             _proc.kill()
             _proc.wait()
     _proc = None
-
-
-def compile_kernels() -> None:
-    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec)
-    and run a short closed-loop batch (the paper's G/F and a PID, 0.2 s): every kernel of
-    :data:`KERNELS` is called with the argument types of a real design and validation, and cached."""
-    import numpy as np
-
-    from workbench.design import QftController, bounds, discretise_filter, templates
-    from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
-    from workbench.design.pid import PidController
-    from workbench.rig import RigParams
-    from workbench.rig.base import ExportsStateSpace
-    from workbench.rig.closed_loop import LoopCase, run_closed_loop_batch
-
-    spec = paper_spec()
-    w = sorted(spec.omegas_rad_s)
-    tpl = templates(paper_family(), [w[0], w[-1]], n_edge=20, n_interior=10, max_refine=0)
-    bounds(tpl, spec)
-    p = RigParams()
-    lim = (p.duty_min, p.duty_max)
-    controllers: list[ExportsStateSpace] = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
-                                 duty_limits=lim),
-                   PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
-    run_closed_loop_batch([LoopCase(p, c, np.full(20, 5000.0), 5000.0) for c in controllers])
-
-
-if __name__ == "__main__":
-    compile_kernels()

@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import copy_store
+from workbench.design import Spec
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -275,7 +276,8 @@ def test_the_shaping_and_store_views_in_chromium(server, tmp_path):
             # the campaign's report, rendered in the page
             page.click(f"#catalog tr[data-id='{ids['report']}']")
             frame = page.frame_locator("#report")
-            frame.locator("h1").first.wait_for(timeout=60_000)
+            # (wait for this report's own title: the frame may still show the report it showed before)
+            frame.locator("h1", has_text=ids["validate"]).first.wait_for(timeout=60_000)
             text = frame.locator("body").inner_text()
             assert "QFT against" in text and ids["validate"] in text
             # the saved design: its lineage graph and its report
@@ -284,7 +286,7 @@ def test_the_shaping_and_store_views_in_chromium(server, tmp_path):
             nodes = page.eval_on_selector_all("#lineage a.node", "els => els.map(e => e.dataset.id)")
             assert {saved, ids["identify"], rep["id"]} <= set(nodes)
             frame = page.frame_locator("#report")
-            frame.locator("h1").first.wait_for(timeout=60_000)
+            frame.locator("h1", has_text=saved).first.wait_for(timeout=60_000)
             assert saved in frame.locator("body").inner_text()
             # the campaign's design and the saved one side by side: both loops among the (same) bounds
             page.fill("#cmp-a", ids["design"])
@@ -305,7 +307,8 @@ def test_the_shaping_and_store_views_in_chromium(server, tmp_path):
             P = _load(page, **files, version="")
             assert (P["family"], P["spec"], P["controller"], P["version"]) == (*files.values(), None)
             traces = _chart_traces(page)
-            assert sum(1 for n, fill, _ in traces if n.startswith("B(") and fill == "toself") == len(P["omegas"]) == 7
+            assert sum(1 for n, fill, _ in traces if n.startswith("B(") and fill == "toself") == len(P["omegas"])
+            assert P["omegas"] == sorted(Spec.from_toml(example / "spec.toml").omegas_rad_s)
             g = page.evaluate("window.studio.state.G")
             w = np.array(P["omegas"])
             np.testing.assert_allclose(response_of_elements(g, w),
