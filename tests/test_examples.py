@@ -88,3 +88,27 @@ def test_an_example_is_designed_and_passes_the_check(name, tmp_path):
                        capture_output=True, text=True, timeout=600, env={**os.environ})
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["passed"] is True
+
+
+@pytest.mark.slow
+def test_a_faster_decay_rate_designs_the_parametric_example_with_the_default_structure(tmp_path):
+    """``--min-decay-rate`` (``[design] min_decay_rate_1_s``): the intent the default (4.95 / the
+    settling time) sets too slow for this plant; with 2.5 1/s the default structure passes. The
+    option enters the version's key only when given; a negative rate is refused by name."""
+    name = "parametric_second_order"
+    base = [sys.executable, "-m", "workbench.pipelines", "--store", str(tmp_path / "store"), "-q"]
+    args = ["design", "new", str(EXAMPLES / name / "family.toml"), "--spec", str(EXAMPLES / name / "spec.toml")]
+    r = subprocess.run(base + args + ["--min-decay-rate", "2.5", "--json"], capture_output=True, text=True,
+                       timeout=900, env={**os.environ})
+    assert r.returncode == 0, r.stderr
+    (res,) = json.loads(r.stdout)
+    assert res["status"] == "complete" and res["label"] == ""     # no "check failed: ..." label
+    shown = json.loads(subprocess.run(base + ["show", res["id"], "--json"], capture_output=True, text=True,
+                                      timeout=120).stdout)
+    assert shown["params"]["min_decay_rate_1_s"] == 2.5 and shown["params"]["structure"] == "paper"
+    from workbench.datasets import Store
+
+    v = Store(tmp_path / "store").load(res["id"])
+    assert v.manifest["loopshape"]["min_decay_rate_1_s"] == 2.5 and v.manifest["passed"] is True
+    bad = subprocess.run(base + args + ["--min-decay-rate", "-1"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and "min_decay_rate_1_s = -1.0 is out of range" in bad.stderr

@@ -190,15 +190,22 @@ def design_new(
     spec: str = typer.Option("paper", "--spec", help="'paper' or a spec TOML file."),
     structure: str = typer.Option("paper", "--structure", help="Controller structure for loop shaping."),
     seed: int = typer.Option(0, "--seed", help="Seed of the loop-shaping search."),
+    min_decay_rate: float | None = typer.Option(
+        None, "--min-decay-rate", metavar="1/s",
+        help="Closed-loop decay-rate intent of the loop shaping: the poles of the nominal plant's and the box "
+             "corners' closed loops left of -this (default 4.95 / the spec's settling time; 0: none)."),
     force: bool = typer.Option(False, "--force", help="Recompute even when cached."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Design G and F for FAMILY: templates, bounds, loop shaping, prefilter, check, discretisation."""
     from workbench.pipelines.config.campaign import DesignOptions
+    from workbench.pipelines.config.fields import check_fields
     from workbench.pipelines.stages.design import design as run_design
 
     st = state(ctx)
-    result = run_design(st.store(), family, DesignOptions(spec=spec, structure=structure, seed=seed), force=force,
+    options = DesignOptions(spec=spec, structure=structure, seed=seed, min_decay_rate_1_s=min_decay_rate)
+    check_fields(options, "design")
+    result = run_design(st.store(), family, options, force=force,
                         progress_factory=lambda d: progress_bar(d, enabled=st.verbosity >= 0))
     _print_results([result], as_json)
     _exit_for([result])

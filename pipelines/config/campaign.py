@@ -54,6 +54,9 @@ class DesignOptions:
     spec: str = field("paper", help="'paper' or a spec TOML file")
     structure: str = field("paper", help="loop-shaping structure name")
     seed: int = field(0, range=(0, 2**32 - 1))
+    min_decay_rate_1_s: float | None = field(None, range=(0.0, 1e4), unit="1/s",
+                                             help="closed-loop decay-rate intent of the loop shaping (default "
+                                                  "4.95 / the spec's settling time; 0: none)")
 
 
 @dataclass(frozen=True)

@@ -129,6 +129,8 @@ def design(store: Store, family_ref: str, options: DesignOptions, *, force: bool
     (:mod:`workbench.pipelines.stages.warmup`)."""
     source, inputs = family_source(store, family_ref)
     params = {"family": source, **spec_key(options.spec), "structure": options.structure, "seed": options.seed}
+    if options.min_decay_rate_1_s is not None:   # only when given: the keys of earlier designs stay
+        params["min_decay_rate_1_s"] = options.min_decay_rate_1_s
     return execute(store, STAGE_DEF, params, inputs,
                    lambda: _compute(store, family_ref, options, progress_factory, before_compute), force=force)
 
@@ -160,6 +162,7 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
     # the optimiser starts run side by side on every CPU (the result does not depend on it)
     workers = default_workers()
     shaped = loopshape(bnd, family, spec, structure=options.structure, seed=options.seed, workers=workers,
+                       min_decay_rate_1_s=options.min_decay_rate_1_s,
                        progress=lambda name, fraction: step(f"loop shaping {name}", fraction))
     timings["loopshape_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
@@ -181,6 +184,7 @@ def _design(store: Store, family_ref: str, options: DesignOptions, step) -> Arte
                                         "F": pf.structure_params() if pf is not None else None},
                       structure=options.structure,
                       extra={"loopshape": {"n_evals": shaped.n_evals, "elapsed_s": shaped.elapsed_s,
+                                           "min_decay_rate_1_s": shaped.extra["min_decay_rate_1_s"],
                                            "rounds": shaped.rounds}})
 
 
