@@ -330,21 +330,51 @@ class ParametricFamily:
             return
         num, den = self.rational_polys(params)
         self.delays_s(params)
-        for i in range(num.shape[0]):
-            n_i = np.trim_zeros(num[i], "f")
-            d_i = np.trim_zeros(den[i], "f")
-            where = {k: float(v[i]) for k, v in params.items()}
-            if len(d_i) == 0:
-                raise DesignError(f"family {self.name!r} has a zero denominator at {where}",
-                                  reason="improper_plant", params=where)
-            if len(n_i) > len(d_i) and not self.allow_improper:
-                raise DesignError(f"family {self.name!r} has an improper plant at {where}: "
-                                  "deg num > deg den (allow_improper = true overrides)",
-                                  reason="improper_plant", params=where)
-            if not self.allow_unstable and np.any(np.real(np.roots(d_i)) > 1e-9):
-                raise DesignError(f"family {self.name!r} has an unstable plant at {where}; the bounds "
-                                  "assume a stable family (pass allow_unstable=True to override)",
-                                  reason="unstable_plant", params=where)
+        n_len, d_len = _trimmed_lengths(num), _trimmed_lengths(den)
+        unstable = np.zeros(len(den), dtype=bool) if self.allow_unstable else _unstable_rows(den)
+        bad = (d_len == 0) | ((n_len > d_len) & (not self.allow_improper)) | unstable
+        if not bad.any():
+            return
+        i = int(np.argmax(bad))   # the first bad plant, named as the plant-by-plant test named it
+        where = {k: float(v[i]) for k, v in params.items()}
+        if d_len[i] == 0:
+            raise DesignError(f"family {self.name!r} has a zero denominator at {where}",
+                              reason="improper_plant", params=where)
+        if n_len[i] > d_len[i] and not self.allow_improper:
+            raise DesignError(f"family {self.name!r} has an improper plant at {where}: "
+                              "deg num > deg den (allow_improper = true overrides)",
+                              reason="improper_plant", params=where)
+        raise DesignError(f"family {self.name!r} has an unstable plant at {where}; the bounds "
+                          "assume a stable family (pass allow_unstable=True to override)",
+                          reason="unstable_plant", params=where)
+
+
+def _trimmed_lengths(polys: np.ndarray) -> np.ndarray:
+    """Length of each row (highest power first) without its leading zeros (0 for a zero row)."""
+    nz = polys != 0
+    first = np.argmax(nz, axis=1)
+    return np.where(nz.any(axis=1), polys.shape[1] - first, 0)
+
+
+def _unstable_rows(den: np.ndarray) -> np.ndarray:
+    """Rows of ``den`` (highest power first) with a root of real part > 1e-9: ``np.roots`` of each
+    row (its companion matrix without the leading and trailing zeros, whose roots are 0), the
+    companion matrices of one size stacked into one eigenvalue call (the same LAPACK routine on
+    the same matrices)."""
+    nz = den != 0
+    has = nz.any(axis=1)
+    first = np.argmax(nz, axis=1)
+    last = den.shape[1] - 1 - np.argmax(nz[:, ::-1], axis=1)
+    out = np.zeros(len(den), dtype=bool)
+    for a, b in {(int(f), int(e)) for f, e, h in zip(first, last, has, strict=True) if h and e - f >= 1}:
+        rows = np.nonzero(has & (first == a) & (last == b))[0]
+        p = den[rows, a:b + 1]
+        deg = b - a
+        comp = np.zeros((len(rows), deg, deg))
+        comp[:, 1:, :-1] = np.eye(deg - 1)[None] if deg > 1 else 0.0
+        comp[:, 0, :] = -p[:, 1:] / p[:, :1]
+        out[rows] = np.any(np.real(np.linalg.eigvals(comp)) > 1e-9, axis=1)
+    return out
 
 
 def pade_coefficients(tau_s: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:

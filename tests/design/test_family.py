@@ -108,3 +108,27 @@ def test_both_kinds_follow_the_plant_family_protocol():
     assert not frf.corner_mask(frf.samples()).any()
     with pytest.raises(DesignError):
         frf.nominal_tf()
+
+
+def test_the_batched_stability_test_is_np_roots_row_by_row():
+    """``_unstable_rows`` (companion matrices of one size in one eigenvalue call) decides as
+    ``np.roots`` does plant by plant: random stable and unstable polynomials of degrees 0-5 with
+    leading and trailing zeros, a zero row, roots near the imaginary axis."""
+    from workbench.design.family import _trimmed_lengths, _unstable_rows
+
+    rng = np.random.default_rng(11)
+    rows = []
+    for _ in range(3000):
+        deg = int(rng.integers(0, 6))
+        roots = -rng.uniform(0.01, 50, deg) * rng.choice([1.0, 1.0, 1.0, -1.0], deg)
+        roots[rng.random(deg) < 0.1] = rng.choice([-1e-10, 1e-10, 2e-9, -2e-9])
+        p = np.poly(roots) * rng.uniform(0.1, 10) if deg else np.array([rng.uniform(0.1, 10)])
+        lead, trail = int(rng.integers(0, 2)), int(rng.integers(0, 2))
+        p = np.r_[np.zeros(lead), p, np.zeros(trail)]
+        rows.append(np.r_[np.zeros(8 - len(p)), p])
+    rows.append(np.zeros(8))
+    den = np.array(rows)
+    want = np.array([len(np.trim_zeros(d, "f")) > 0 and bool(np.any(np.real(np.roots(d)) > 1e-9)) for d in den])
+    got = _unstable_rows(den)
+    assert np.array_equal(got, want) and 0 < want.sum() < len(want)
+    assert np.array_equal(_trimmed_lengths(den), [len(np.trim_zeros(d, "f")) for d in den])
