@@ -3,7 +3,9 @@
 Measures, each as a subprocess of the installed ``workbench`` command, in one run of this script:
 
 * the bare CLI start (``workbench --version``, median of several),
-* the first run from an empty store (every stage computed) with each stage's share,
+* the first run from an empty store (every stage computed) with each stage's share: the median
+  of ``--first-repeats`` (3) first runs, each on a new store, each preceded by a fixed pure-Python
+  loop whose time shows the speed the machine gave then (it varies by tens of percent here),
 * the cached rerun (every stage a cache hit; goal under 1 s and under 3x the bare CLI start),
   median of several,
 * a run with one design parameter changed (only design, validate and report recomputed).
@@ -66,6 +68,14 @@ def timed(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
 
 def machine() -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()}
+
+
+def calibration_s() -> float:
+    """Seconds of a fixed pure-Python loop in a fresh interpreter: the speed the machine gives at
+    that moment (on this project's shared virtual machines it varies by tens of percent from one
+    minute to the next, whatever the load average says)."""
+    code = "import time\nt=time.perf_counter()\ns=0\nfor i in range(3_000_000): s+=i*i\nprint(time.perf_counter()-t)"
+    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
 
 
 def _write(name: str, result: dict) -> None:
@@ -162,6 +172,8 @@ def main() -> None:
     ap.add_argument("--cold", action="store_true", help="empty numba cache: the first run compiles")
     ap.add_argument("--campaign", default=None, help="campaign name or TOML (default: the paper's)")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of the cached rerun and --version")
+    ap.add_argument("--first-repeats", type=int, default=3,
+                    help="first runs, each from an empty store (and cache, with --cold); the median is reported")
     ap.add_argument("--cached-only", type=Path, default=None, metavar="STORE",
                     help="only the cached rerun and --version, on this already populated store")
     ap.add_argument("--against", default=None, metavar="REV",
@@ -196,7 +208,19 @@ def main() -> None:
     campaign = [args.campaign] if args.campaign else []
     try:
         version = [timed([*wb, "--version"], env) for _ in range(args.repeats)]
-        first_s, first_load, first_out = timed([*wb, "-q", "run", *campaign, "--json"], env)
+        firsts = []   # (wall s, load, stdout, calibration s) of each first run, each from an empty store
+        for i in range(args.first_repeats):
+            run_env = {**env, "WORKBENCH_STORE": str(tmp / f"store-{i}")}
+            if args.cold:
+                run_env["NUMBA_CACHE_DIR"] = str(tmp / f"numba-cache-{i}")
+            cal = calibration_s()
+            firsts.append((*timed([*wb, "-q", "run", *campaign, "--json"], run_env), cal))
+        env["WORKBENCH_STORE"] = str(tmp / "store-0")
+        if args.cold:
+            env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache-0")
+        order = sorted(range(len(firsts)), key=lambda i: firsts[i][0])
+        median_i = order[len(order) // 2]
+        first_s, first_load, first_out, _ = firsts[median_i]
         first = json.loads(first_out)
         cached = [timed([*wb, "-q", "run", *campaign, "--json"], env) for _ in range(args.repeats)]
         second = json.loads(cached[-1][2])
@@ -219,6 +243,12 @@ def main() -> None:
             "cli_start_s": {"median": version_s, "all": [v[0] for v in version],
                             "load_avg_1min": [v[1] for v in version]},
             "first_run_s": first_s,
+            "first_run_note": (f"median of {len(firsts)} first runs, each from an empty store"
+                               + (" and an empty numba cache" if args.cold else "")
+                               + "; its stage times below"),
+            "first_runs_s": [f[0] for f in firsts],
+            "first_runs_load_avg_1min": [f[1] for f in firsts],
+            "first_runs_calibration_loop_s": [f[3] for f in firsts],
             "first_run_load_avg_1min": first_load,
             "first_run_stage_s": stage_s,
             "first_run_stage_share": {k: v / sum(stage_s.values()) for k, v in stage_s.items()},
