@@ -5,9 +5,10 @@ from __future__ import annotations
 
 
 def compile_kernels() -> None:
-    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec)
-    and run a short closed-loop batch (the paper's G/F and a PID, 0.2 s): every kernel of
-    :data:`workbench.pipelines.stages.warmup.KERNELS` is called with the argument types of a real design and validation, and cached."""
+    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec),
+    call the loop shaping's stability test, print ``design``, then run a short closed-loop batch (the paper's G/F and a PID, 0.2 s): every kernel of
+    :data:`workbench.pipelines.stages.warmup.KERNELS` is called with the argument types of a real
+    design and validation, and cached) and print ``validate``."""
     import numpy as np
 
     from workbench.design import QftController, bounds, discretise_filter, templates
@@ -21,12 +22,17 @@ def compile_kernels() -> None:
     w = sorted(spec.omegas_rad_s)
     tpl = templates(paper_family(), [w[0], w[-1]], n_edge=20, n_interior=10, max_refine=0)
     bounds(tpl, spec)
+    from workbench.design.loopshape_objective import _stable_rows
+
+    _stable_rows(np.ones((2, 3)), np.ones((2, 4)), np.ones((1, 2)), np.ones((1, 3)), 0.1)
+    print("design", flush=True)   # the design stage may start (warmup.wait("design"))
     p = RigParams()
     lim = (p.duty_min, p.duty_max)
     controllers: list[ExportsStateSpace] = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
                                  duty_limits=lim),
                    PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
     run_closed_loop_batch([LoopCase(p, c, np.full(20, 5000.0), 5000.0) for c in controllers])
+    print("validate", flush=True)
 
 
 if __name__ == "__main__":

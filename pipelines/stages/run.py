@@ -119,10 +119,12 @@ def _run(store: Store, campaign: Campaign, summary: RunSummary, force: tuple[str
                                              force="identify" in force, progress_factory=progress_factory))
     summary.results.append(idn)
     dsg = timed("design", lambda: design(store, idn.id, campaign.design, force="design" in force,
-                                         progress_factory=progress_factory, before_compute=warmup.wait))
+                                         progress_factory=progress_factory,
+                                         before_compute=lambda: warmup.wait("design")))
     summary.results.append(dsg)
     val = timed("validate", lambda: validate(store, dsg.id, campaign.validate, force="validate" in force,
-                                             progress_factory=progress_factory))
+                                             progress_factory=progress_factory,
+                                             before_compute=lambda: warmup.wait("validate")))
     summary.results.append(val)
     if val.status != "complete":
         raise PipelineError(f"validation {val.id} is {val.status}: {val.reason}")

@@ -148,14 +148,15 @@ STAGE_DEF = Stage(STAGE, __name__)
 
 
 def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: bool = False,
-             progress_factory=None, spec_ref: str | None = None) -> StageResult:
+             progress_factory=None, spec_ref: str | None = None, before_compute=None) -> StageResult:
     """Run every scenario with every controller; one store version with the recordings and metrics.
 
     ``design_ref``: a design version, or a controller TOML (:mod:`workbench.pipelines.config.controller`;
     its discrete coefficients run as given, a continuous one is discretised by Tustin at the rig's
     sample period). For a controller file ``spec_ref`` ('paper', the default, or a spec TOML) gives
     the Tl/Tu envelope and the settling time the steps are judged against; a design version
-    carries its own spec."""
+    carries its own spec. ``before_compute()``, if given, is called when the validation is
+    computed (not on a cache hit), before it starts (as for :func:`~workbench.pipelines.stages.design.design`)."""
     from workbench.pipelines.config.controller import controller_file_key, is_controller_file
 
     from_file = is_controller_file(design_ref)
@@ -181,6 +182,8 @@ def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: 
               "rig_params": base_params.digest(), **extra}
 
     def compute(step: StepFn) -> Artefacts:
+        if before_compute is not None:
+            before_compute()
         source = _FileDesign(design_ref, spec_ref or "paper", base_params.ts_s) if from_file else None
         return _compute(store, design_id, scenarios, options, base_params, params, progress_factory, step,
                         source=source)

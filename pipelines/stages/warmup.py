@@ -7,7 +7,7 @@ when the design stage starts, after the acquisition and the identification, whic
 busy. So :func:`start` launches, when their cache is empty, one background process (the script
 :data:`COMPILER`) that compiles them by computing the bounds of a small problem: the same
 kernels with the same argument types as a real design, written to the same cache. The campaign
-has the design stage call :func:`wait` before it computes (it then loads the kernels from the
+has the design and the validate stage call :func:`wait` (for their phase) before they compute (it then loads the kernels from the
 cache instead of compiling them a second time; on a cache hit it does not wait) and calls
 :func:`stop` at its end. No stage imports this module: its strings name the rig's closed loop,
 which the provenance scanner counts as an import, and the design's code version must not cover
@@ -79,26 +79,48 @@ def start() -> bool:
         return True
     if not cache_is_cold():
         return False
+    global _done
+    _done = set()
     _proc = subprocess.Popen([sys.executable, "-m", COMPILER], stdin=subprocess.DEVNULL,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     log.info("numba cache cold: compiling the design's kernels in the background (pid %d)", _proc.pid)
     return True
 
 
-def wait() -> float:
-    """Wait for a background compilation started by :func:`start` (if any); seconds waited."""
+#: The phases of the background compilation, in its order: the script prints each name when
+#: that phase's kernels are in the cache.
+PHASES = ("design", "validate")
+_done: set[str] = set()
+
+
+def wait(phase: str = "validate") -> float:
+    """Wait until the kernels of ``phase`` (:data:`PHASES`; the last one: all of them) of a
+    background compilation started by :func:`start` are compiled (nothing to wait for if none
+    runs); seconds waited."""
     global _proc
-    if _proc is None:
+    if phase not in PHASES:
+        raise ValueError(f"phase {phase!r}: one of {', '.join(PHASES)}")
+    if _proc is None or phase in _done:
         return 0.0
     t0 = time.perf_counter()
+    assert _proc.stdout is not None
+    while phase not in _done:
+        line = _proc.stdout.readline()
+        if not line:   # the script ended
+            break
+        _done.add(line.strip())
+    if phase in _done and phase != PHASES[-1]:
+        waited = time.perf_counter() - t0
+        log.info("waited %.1f s for the background compilation of the %s kernels", waited, phase)
+        return waited
     code = _proc.wait()
     _proc = None
     waited = time.perf_counter() - t0
     if code:
-        log.warning("the background compilation of the design's kernels failed (exit %d); "
-                    "the design stage compiles them itself", code)
+        log.warning("the background compilation of the kernels failed (exit %d); the stages compile "
+                    "them themselves", code)
     else:
-        log.info("waited %.1f s for the background compilation of the design's kernels", waited)
+        log.info("waited %.1f s for the background compilation of the %s kernels", waited, phase)
     return waited
 
 

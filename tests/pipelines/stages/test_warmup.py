@@ -13,8 +13,11 @@ def test_a_cold_cache_is_filled_in_the_background_and_then_seen_as_warm(tmp_path
     assert warmup.cache_is_cold()
     assert warmup.start()           # a real process compiling the bound kernels into the empty cache
     assert warmup.start()           # already running: not a second one
-    waited = warmup.wait()
-    assert waited > 0 and warmup.wait() == 0.0
+    assert warmup.wait("design") > 0 and warmup.wait("design") == 0.0   # the design's kernels first
+    names = {p.name.split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
+    assert {"_bounds._quad_kernel", "_bounds._tracking_kernel", "loopshape_objective._stable_rows"} <= names
+    warmup.wait("validate")         # then the rest: the process has ended
+    assert warmup.wait() == 0.0 and warmup._proc is None
     names = {p.name.split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
     assert {f"{m.rsplit('.', 1)[1]}.{k}" for m, ks in warmup.KERNELS.items() for k in ks} <= names
     assert not warmup.cache_is_cold()
@@ -47,3 +50,10 @@ def test_an_index_older_than_its_source_is_cold_and_stop_ends_a_running_compilat
     t0 = time.perf_counter()
     warmup.stop()                   # terminated at once, not waited for
     assert time.perf_counter() - t0 < 10 and warmup.wait() == 0.0
+
+
+def test_an_unknown_phase_is_refused():
+    import pytest
+
+    with pytest.raises(ValueError, match="one of design, validate"):
+        warmup.wait("report")
