@@ -16,7 +16,7 @@ from ._bounds import Bounds, bounds, merge_bounds
 from ._check import CheckGrid, CheckReport, CheckRow, check, tf_coeffs
 from ._loopshape import LoopshapeResult, loopshape
 from ._prefilter import PrefilterResult, prefilter
-from ._starts import default_workers
+from ._starts import default_workers, run_starts
 from ._templates import Templates, templates
 from .discrete import DiscreteFilter, QftController, controller_dict, discretise_filter, filter_from_dict
 from .errors import DesignError, DesignInfeasibleError, SpecError
@@ -46,6 +46,6 @@ __all__ = [
     "Templates", "Tracking", "Weight", "bounds", "check", "controller_dict", "controller_tf",
     "default_workers", "discretise_filter", "errors", "export", "family", "family_text", "filter_from_dict", "inside_envelope", "integrator_lag_family",
     "is_frf", "is_parametric", "loopshape", "loopshape_objective", "loopshape_search", "loopshape_structure",
-    "merge_bounds", "p2_family", "paper", "pid", "prefilter", "second_order_zero_family", "spec",
+    "merge_bounds", "p2_family", "paper", "pid", "prefilter", "run_starts", "second_order_zero_family", "spec",
     "step_metrics", "synthesise_tracking", "templates", "tf_coeffs", "timeresp",
 ]

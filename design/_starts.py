@@ -12,8 +12,10 @@ importing and unpickling them again (about 2 s per process on this project's 2-c
 against a few seconds of work per start). The problem is handed over as a module global set
 just before the pool forks; only the start's arguments and its result cross the pipe. Where
 ``fork`` does not exist, with one worker, or with a single start, the starts run in this process.
-This is for a handful of starts inside one design; work that outgrows one machine's process
-(the Monte-Carlo sweeps) runs on Dask.
+The report and the validate stage draw their figures with it too
+(``workbench.pipelines.figures.png.render_all``). It is for a handful of independent pieces of
+a few seconds each inside one process; work that outgrows one process (the Monte-Carlo sweeps)
+runs on Dask.
 """
 
 from __future__ import annotations

@@ -295,7 +295,7 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
     lo, hi, reach, nxt, gap = _gain_gaps(iv)
     limit: float = math.inf if max_gaps is None else float(max_gaps)
     m = prob.margin_db
-    if B == 1:   # one shape (every Nelder-Mead step): its gaps one by one, no batch bookkeeping
+    if B == 1:   # one shape (every Nelder-Mead step): all its gaps in one call, no batch bookkeeping
         k_one = _FREE_GAIN_DB if n_valid[0] == 0 else _lowest_stable_gain(prob, num, den, reach[0], nxt[0],
                                                                           gap[0], m, limit)
         return _score(prob, cost, num, den, np.array([k_one]), lo, hi, n_valid)
@@ -315,13 +315,18 @@ def evaluate(prob: LoopProblem, X: np.ndarray, cost: FeedbackCost | None = None,
         row, pos = np.nonzero(gap[todo] & (rank[todo] >= first) & (rank[todo] < last))
         first, width = last, 2 * width
         cand = todo[row]
-        g_lo, g_hi = reach[cand, pos], nxt[cand, pos]
-        k_db = np.where(g_hi - g_lo <= 2 * m, 0.5 * (g_lo + g_hi), g_lo + m)
+        k_db = _gap_gain_db(reach[cand, pos], nxt[cand, pos], m)
         ok = stable(prob, num[cand] * _gain_factor(k_db)[:, None], den[cand])
         hit, at = np.unique(cand[ok], return_index=True)   # row-major: the lowest stable gap
         k_out[hit] = k_db[ok][at]
         todo = todo[~np.isin(todo, hit)]
     return _score(prob, cost, num, den, k_out, lo, hi, n_valid)
+
+
+def _gap_gain_db(g_lo: np.ndarray, g_hi: np.ndarray, margin_db: float) -> np.ndarray:
+    """The gain (dB) taken in each admissible gap (g_lo, g_hi): its lower edge plus ``margin_db``,
+    or its middle when it is narrower than twice that."""
+    return np.where(g_hi - g_lo <= 2 * margin_db, 0.5 * (g_lo + g_hi), g_lo + margin_db)
 
 
 def _lowest_stable_gain(prob: LoopProblem, num: np.ndarray, den: np.ndarray, reach: np.ndarray, nxt: np.ndarray,
@@ -334,16 +339,15 @@ def _lowest_stable_gain(prob: LoopProblem, num: np.ndarray, den: np.ndarray, rea
         pos = pos[:int(limit)]
     if not len(pos):
         return math.nan
-    g_lo, g_hi = reach[pos], nxt[pos]
-    k_db = np.where(g_hi - g_lo <= 2 * margin_db, 0.5 * (g_lo + g_hi), g_lo + margin_db)
+    k_db = _gap_gain_db(reach[pos], nxt[pos], margin_db)
     ok = np.nonzero(stable(prob, num * _gain_factor(k_db)[:, None], np.repeat(den, len(pos), axis=0)))[0]
     return float(k_db[ok[0]]) if len(ok) else math.nan
 
 
 def _score(prob: LoopProblem, cost: FeedbackCost, num: np.ndarray, den: np.ndarray, k_out: np.ndarray,
            lo: np.ndarray, hi: np.ndarray, n_valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Objectives of the shapes with gains ``k_out`` (dB, NaN: no stable admissible gain): the
-    cost of feedback, or ``INFEASIBLE`` plus the least violation."""
+    """Objectives of the shapes with gains ``k_out`` (dB, NaN: no stable admissible gain):
+    :func:`cost_objective` of the cost of feedback, or ``INFEASIBLE`` plus the least violation."""
     f = np.full(len(k_out), np.nan)
     good = np.nonzero(np.isfinite(k_out))[0]
     if len(good):

@@ -10,9 +10,7 @@ list's order and with the same bytes as drawing them one by one.
 from __future__ import annotations
 
 import io
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -96,35 +94,21 @@ class Drawing:
         return figure_png(self.fig, self.dpi, tight=self.tight) if self.kind == "png" else figure_svg(self.fig)
 
 
-#: The drawings the forked children of :func:`render_all` read (set only while it runs).
-_DRAWINGS: Sequence[Drawing] = ()
-
-
-def _draw_share(start: int, step: int) -> list[bytes | str]:
-    return [d.draw() for d in _DRAWINGS[start::step]]
+def _draw(drawings: Sequence[Drawing], i: int) -> bytes | str:
+    return drawings[i].draw()
 
 
 def render_all(drawings: Sequence[Drawing], *, workers: int | None = None) -> list[bytes | str]:
     """Every drawing's PNG bytes or SVG text, in order; in up to ``workers`` forked processes
-    (default: the CPUs this process may use), each drawing every ``workers``-th figure. Where
-    ``fork`` does not exist, or for one figure, they are drawn here. Every figure is closed."""
-    global _DRAWINGS
+    (default: the CPUs this process may use; :func:`workbench.design.run_starts`, which hands the
+    figures to the children by fork, only the results come back). Every figure is closed."""
     import matplotlib.pyplot as plt
 
-    from workbench.design import default_workers
+    from workbench.design import default_workers, run_starts
 
-    n_workers = min(default_workers() if workers is None else int(workers), len(drawings))
-    if n_workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return [d.draw() for d in drawings]
-    _DRAWINGS = drawings
     try:
-        with ProcessPoolExecutor(max_workers=n_workers, mp_context=multiprocessing.get_context("fork")) as pool:
-            shares = list(pool.map(_draw_share, range(n_workers), [n_workers] * n_workers))
+        return run_starts(_draw, drawings, [(i,) for i in range(len(drawings))],
+                          workers=default_workers() if workers is None else workers)
     finally:
-        _DRAWINGS = ()
-        for d in drawings:
+        for d in drawings:   # drawn in a child, a figure is still open here
             plt.close(d.fig)
-    out: list[bytes | str] = [b""] * len(drawings)
-    for start, share in enumerate(shares):
-        out[start::n_workers] = share
-    return out

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 from workbench.pipelines.config.campaign import Campaign
 from workbench.pipelines.errors import PipelineError
+from workbench.pipelines.stages import warmup
 from workbench.pipelines.stages.engine import StageResult
 
 if TYPE_CHECKING:
@@ -79,8 +80,6 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
     """Run every stage of ``campaign``; returns the results with the report's path.
 
     Everything the campaign refers to is checked first (:func:`preflight`)."""
-    from workbench.pipelines.stages import warmup
-
     unknown = set(force) - set(STAGES)
     if unknown:
         raise PipelineError(f"--force: unknown stage(s) {sorted(unknown)}; stages are {', '.join(STAGES)}")
@@ -95,7 +94,6 @@ def run_campaign(store: Store, campaign: Campaign, *, force: tuple[str, ...] = (
 
 def _run(store: Store, campaign: Campaign, summary: RunSummary, force: tuple[str, ...], progress_factory,
          report_dir: Path | None) -> RunSummary:
-    from workbench.pipelines.stages import warmup
     from workbench.pipelines.stages.acquire import acquire
     from workbench.pipelines.stages.design import design
     from workbench.pipelines.stages.identify import identify

@@ -188,7 +188,7 @@ def validate(store: Store, design_ref: str, options: ValidateOptions, *, force: 
         return _compute(store, design_id, scenarios, options, base_params, params, progress_factory, step,
                         source=source)
 
-    # each closed-loop run has its own progress line; then one line per step after them: the
+    # each scenario (its controllers run together) has its own progress line; then one line per step: the
     # metrics, the figures and the recording written
     with steps(progress_factory, "validate") as step:
         return execute(store, STAGE_DEF, params, inputs, lambda: compute(step), force=force)
@@ -209,34 +209,22 @@ class _FileDesign:
 
 def _scenario_runs(sc: Scenario, rig_params, r, factories, progress_factory):
     """(controller name, Recording, wall-clock start in ns, rig id) of each controller on scenario
-    ``sc``: all of them at once in the compiled batch kernel (numba threads over the runs, each
-    Recording equal to its own ``run_closed_loop``) when every controller exports its state-space
-    realisation, else one after the other. The start time gives the MCAP its absolute log times."""
+    ``sc``, all of them at once in the compiled batch kernel (numba threads over the runs; each
+    Recording equals its own ``run_closed_loop``: every controller of the stage exports its
+    state-space realisation). The start time gives the MCAP its absolute log times."""
     from workbench.rig import SimulatedRig
-    from workbench.rig.base import ExportsStateSpace
     from workbench.rig.closed_loop import LoopCase, run_closed_loop_batch
-    from workbench.rig.loop import run_closed_loop
 
     limits = scenario_limits(sc, rig_params)
     controllers = {name: make() for name, make in factories.items()}
     rig_id = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise).rig_id
-    if all(isinstance(c, ExportsStateSpace) for c in controllers.values()):
-        start_ns = time.time_ns()
-        with (progress_factory or no_progress)(f"validate {sc.name} ({', '.join(controllers)})") as cb:
-            recs = run_closed_loop_batch([LoopCase(rig_params, c, r, sc.preload_n, seed=sc.seed, noise=sc.noise,
-                                                   limits=limits) for c in controllers.values()])
-            if cb is not None:
-                cb(len(r), len(r))
-        return [(name, rec, start_ns, rig_id) for name, rec in zip(controllers, recs, strict=True)]
-    out = []
-    for name, ctrl in controllers.items():
-        rig = SimulatedRig(rig_params, seed=sc.seed, noise=sc.noise)
-        start_ns = time.time_ns()
-        with (progress_factory or no_progress)(f"validate {sc.name} {name}") as cb:
-            rec = run_closed_loop(rig, ctrl, r, preload_n=sc.preload_n, supervisor=limits, progress=cb)
-        rig.close()
-        out.append((name, rec, start_ns, rig_id))
-    return out
+    start_ns = time.time_ns()
+    with (progress_factory or no_progress)(f"validate {sc.name} ({', '.join(controllers)})") as cb:
+        recs = run_closed_loop_batch([LoopCase(rig_params, c, r, sc.preload_n, seed=sc.seed, noise=sc.noise,
+                                               limits=limits) for c in controllers.values()])
+        if cb is not None:
+            cb(len(r), len(r))
+    return [(name, rec, start_ns, rig_id) for name, rec in zip(controllers, recs, strict=True)]
 
 
 def _compute(store: Store, design_id, scenarios, options: ValidateOptions, base_params, params,

@@ -7,9 +7,9 @@ when the design stage starts, after the acquisition and the identification, whic
 busy. So :func:`start` launches, when their cache is empty, one background process (the script
 :data:`COMPILER`) that compiles them by computing the bounds of a small problem: the same
 kernels with the same argument types as a real design, written to the same cache. The campaign
-has the design and the validate stage call :func:`wait` (for their phase) before they compute (it then loads the kernels from the
-cache instead of compiling them a second time; on a cache hit it does not wait) and calls
-:func:`stop` at its end. No stage imports this module: its strings name the rig's closed loop,
+has the design and the validate stage call :func:`wait` for their phase before they compute
+(they then load the kernels from the cache instead of compiling them a second time; a cache hit
+does not wait) and calls :func:`stop` at its end. No stage imports this module: its strings name the rig's closed loop,
 which the provenance scanner counts as an import, and the design's code version must not cover
 the rig.
 
