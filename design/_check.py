@@ -29,7 +29,7 @@ from scipy import linalg, signal
 
 from workbench.design import timeresp
 from workbench.design.errors import SpecError
-from workbench.design.family import PlantFamily
+from workbench.design.family import PlantFamily, roots_max_real
 from workbench.design.spec import Spec, Tracking
 
 log = logging.getLogger(__name__)
@@ -171,31 +171,18 @@ def closed_loop_poles_max_real(num_g: np.ndarray, den_g: np.ndarray, num_p: np.n
     """Largest real part of the closed-loop poles for each plant (rows of num_p / den_p).
 
     The characteristic polynomials den_g den_p + num_g num_p of all plants at once; their roots
-    as the eigenvalues of the companion matrices in one batched call (what ``np.roots`` does
-    per polynomial, so the same numbers), the rare rows with a leading or trailing zero
-    coefficient through ``np.roots`` itself."""
+    by :func:`~workbench.design.family.roots_max_real` (one batched eigenvalue call, the numbers of
+    ``np.roots``)."""
     m = num_p.shape[0]
-    out = np.full(m, -np.inf)
     if m == 0:
-        return out
+        return np.full(0, -np.inf)
     num_g, den_g = _trim_lead(num_g), _trim_lead(den_g)
     rows = [np.polyadd(_polymul(den_g, den_p[i]), _polymul(num_g, num_p[i])) for i in range(m)]
     width = max(len(r) for r in rows)   # the products drop leading zeros: pad back (np.roots path)
     chars = np.zeros((m, width))
     for k, r in enumerate(rows):
         chars[k, width - len(r):] = r
-    regular = (chars[:, 0] != 0) & (chars[:, -1] != 0) & np.all(np.isfinite(chars), axis=1)
-    if chars.shape[1] > 1 and np.any(regular):
-        c = chars[regular]
-        n = c.shape[1] - 1
-        comp = np.zeros((len(c), n, n))
-        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
-        comp[:, 0, :] = -c[:, 1:] / c[:, :1]
-        out[regular] = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
-    for i in np.nonzero(~regular)[0]:
-        char = np.trim_zeros(chars[i], "f")
-        out[i] = np.max(np.real(np.roots(char))) if len(char) > 1 else -np.inf
-    return out
+    return roots_max_real(chars)
 
 
 def _upper_row(name, value_db, limit_db, w, samples, unit="dB") -> CheckRow:

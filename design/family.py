@@ -331,7 +331,7 @@ class ParametricFamily:
         num, den = self.rational_polys(params)
         self.delays_s(params)
         n_len, d_len = _trimmed_lengths(num), _trimmed_lengths(den)
-        unstable = np.zeros(len(den), dtype=bool) if self.allow_unstable else _unstable_rows(den)
+        unstable = np.zeros(len(den), dtype=bool) if self.allow_unstable else roots_max_real(den) > 1e-9
         bad = (d_len == 0) | ((n_len > d_len) & (not self.allow_improper)) | unstable
         if not bad.any():
             return
@@ -356,24 +356,25 @@ def _trimmed_lengths(polys: np.ndarray) -> np.ndarray:
     return np.where(nz.any(axis=1), polys.shape[1] - first, 0)
 
 
-def _unstable_rows(den: np.ndarray) -> np.ndarray:
-    """Rows of ``den`` (highest power first) with a root of real part > 1e-9: ``np.roots`` of each
-    row (its companion matrix without the leading and trailing zeros, whose roots are 0), the
-    companion matrices of one size stacked into one eigenvalue call (the same LAPACK routine on
-    the same matrices)."""
-    nz = den != 0
-    has = nz.any(axis=1)
-    first = np.argmax(nz, axis=1)
-    last = den.shape[1] - 1 - np.argmax(nz[:, ::-1], axis=1)
-    out = np.zeros(len(den), dtype=bool)
-    for a, b in {(int(f), int(e)) for f, e, h in zip(first, last, has, strict=True) if h and e - f >= 1}:
-        rows = np.nonzero(has & (first == a) & (last == b))[0]
-        p = den[rows, a:b + 1]
-        deg = b - a
-        comp = np.zeros((len(rows), deg, deg))
-        comp[:, 1:, :-1] = np.eye(deg - 1)[None] if deg > 1 else 0.0
-        comp[:, 0, :] = -p[:, 1:] / p[:, :1]
-        out[rows] = np.any(np.real(np.linalg.eigvals(comp)) > 1e-9, axis=1)
+def roots_max_real(polys: np.ndarray) -> np.ndarray:
+    """The largest real part of the roots of each row of ``polys`` (highest power first, rows
+    left-padded with zeros; -inf for a row of degree 0): the eigenvalues of the rows' companion
+    matrices in one batched call (what ``np.roots`` does per polynomial, so the same numbers), the
+    rare rows with a leading or trailing zero coefficient through ``np.roots`` itself."""
+    polys = np.asarray(polys, dtype=float)
+    out = np.full(polys.shape[0], -np.inf)
+    regular = (polys[:, 0] != 0) & (polys[:, -1] != 0) & np.all(np.isfinite(polys), axis=1)
+    if polys.shape[1] > 1 and np.any(regular):
+        c = polys[regular]
+        n = c.shape[1] - 1
+        comp = np.zeros((len(c), n, n))
+        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+        comp[:, 0, :] = -c[:, 1:] / c[:, :1]
+        out[regular] = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
+    for i in np.nonzero(~regular)[0]:
+        p = np.trim_zeros(polys[i], "f")
+        roots = np.roots(p) if len(p) > 1 else np.zeros(0)
+        out[i] = np.max(np.real(roots)) if len(roots) else -np.inf
     return out
 
 

@@ -111,10 +111,10 @@ def test_both_kinds_follow_the_plant_family_protocol():
 
 
 def test_the_batched_stability_test_is_np_roots_row_by_row():
-    """``_unstable_rows`` (companion matrices of one size in one eigenvalue call) decides as
+    """``roots_max_real`` (companion matrices in one eigenvalue call) decides stability as
     ``np.roots`` does plant by plant: random stable and unstable polynomials of degrees 0-5 with
     leading and trailing zeros, a zero row, roots near the imaginary axis."""
-    from workbench.design.family import _trimmed_lengths, _unstable_rows
+    from workbench.design.family import _trimmed_lengths, roots_max_real
 
     rng = np.random.default_rng(11)
     rows = []
@@ -129,6 +129,6 @@ def test_the_batched_stability_test_is_np_roots_row_by_row():
     rows.append(np.zeros(8))
     den = np.array(rows)
     want = np.array([len(np.trim_zeros(d, "f")) > 0 and bool(np.any(np.real(np.roots(d)) > 1e-9)) for d in den])
-    got = _unstable_rows(den)
+    got = roots_max_real(den) > 1e-9
     assert np.array_equal(got, want) and 0 < want.sum() < len(want)
     assert np.array_equal(_trimmed_lengths(den), [len(np.trim_zeros(d, "f")) for d in den])
