@@ -290,14 +290,26 @@ def test_supervised_open_loop_safety_stop_is_the_same():
 
 
 def test_supervised_open_loop_dispatch():
-    """A watchdog (wall clock) or a rig without the compiled loop steps; the result is the same."""
+    """Behind a supervisor the simulated rig runs compiled (one progress call, at the end); a watchdog
+    (wall clock) or a rig without the compiled loop steps (a progress call every few samples);
+    the samples are the same either way."""
     from workbench.rig.loop import run_open_loop
 
-    duty = np.full(30, 0.5)
-    ref = run_open_loop(LinearRig(1e4, 0.1, 0.01, seed=2), duty, preload_n=PRELOAD, supervisor_limits={},
-                        compiled=False)
-    rec = run_open_loop(LinearRig(1e4, 0.1, 0.01, seed=2), duty, preload_n=PRELOAD, supervisor_limits={})
-    np.testing.assert_array_equal(rec["force_n"], ref["force_n"])
-    wd = run_open_loop(SimulatedRig(P30, seed=3), duty, preload_n=PRELOAD, supervisor_limits={"watchdog_s": 60.0})
-    ref = run_open_loop(SimulatedRig(P30, seed=3), duty, preload_n=PRELOAD, supervisor_limits={}, compiled=False)
-    np.testing.assert_array_equal(wd["force_n"], ref["force_n"])
+    duty = np.full(300, 0.5)
+
+    def run(rig, limits, **kw):
+        calls = []
+        rec = run_open_loop(rig, duty, preload_n=PRELOAD, supervisor_limits=limits,
+                            progress=lambda k, n: calls.append(k), **kw)
+        return rec, len(calls)
+
+    linear, n_linear = run(LinearRig(1e4, 0.1, 0.01, seed=2), {})
+    assert n_linear > 10
+    sim, n_sim = run(SimulatedRig(P30, seed=3), {})
+    assert n_sim == 1
+    watchdog, n_watchdog = run(SimulatedRig(P30, seed=3), {"watchdog_s": 60.0})
+    stepped, n_stepped = run(SimulatedRig(P30, seed=3), {}, compiled=False)
+    assert n_watchdog > 10 and n_stepped > 10
+    np.testing.assert_array_equal(sim["force_n"], stepped["force_n"])
+    np.testing.assert_array_equal(watchdog["force_n"], stepped["force_n"])
+    assert len(linear) == len(duty) + 1

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-import time
+import signal
 
 from workbench.pipelines.stages import warmup
 
@@ -47,9 +47,9 @@ def test_an_index_older_than_its_source_is_cold_and_stop_ends_a_running_compilat
     files[-1].unlink()              # one kernel missing
     assert warmup.cache_is_cold()
     assert warmup.start()
-    t0 = time.perf_counter()
-    warmup.stop()                   # terminated at once, not waited for
-    assert time.perf_counter() - t0 < 10 and warmup.wait() == 0.0
+    proc = warmup._proc
+    warmup.stop()                   # terminated, not waited for to the end
+    assert proc is not None and proc.returncode == -signal.SIGTERM and warmup.wait() == 0.0
 
 
 def test_an_unknown_phase_is_refused():
