@@ -199,6 +199,12 @@ def test_safety_stop_reaches_observers():
             rec = run_open_loop(rig, np.full(400, 1.0), preload_n=PRELOAD, supervisor_limits={})
             rig.close()
             seen = []
+            # read until the stop has come (the observer's stream may lag the controller on a slow
+            # machine), then what follows it until the stream is quiet
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline and not any(m["type"] == "safety_stop" for m in seen):
+                if (msg := obs.recv(0.5)) is not None:
+                    seen.append(msg)
             while (msg := obs.recv(0.5)) is not None:
                 seen.append(msg)
     assert rec.aborted == "force_limit"
