@@ -239,7 +239,7 @@ class PlantSnapshot:
 
 # --- the kernel ---------------------------------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _dot(row, x, acc):
     # acc + row . x in index order, each product and sum rounded on its own (no FMA): the
     # arithmetic of the stepped controllers (workbench.design.discrete.ordered_dot) on any CPU
@@ -248,7 +248,7 @@ def _dot(row, x, acc):
     return acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _run_one(x, P, n_sub, dt, ts, r, n, u0, delay, rig_lo, rig_hi, z, sigma, quantum, noisy, y0,
              fa, fb, fc, fd, fe, xf, a, b, c, d, bv, bu, baw, hold, xlo, xhi, xk, lo, hi, limits, out):
     """Run ``n`` periods in place on the plant state ``x`` and the controller states ``xf``, ``xk``.
@@ -257,11 +257,6 @@ def _run_one(x, P, n_sub, dt, ts, r, n, u0, delay, rig_lo, rig_hi, z, sigma, qua
     On ``_BAD_DUTY`` the rejected command is left in ``out[rows, 0]``.
     """
     nx = x.shape[0]
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    xt = np.empty(nx)
     nf = xf.shape[0]
     nk = xk.shape[0]
     xfn = np.empty(nf)
@@ -322,7 +317,7 @@ def _run_one(x, P, n_sub, dt, ts, r, n, u0, delay, rig_lo, rig_hi, z, sigma, qua
             uc = rig_lo
         if uc > rig_hi:
             uc = rig_hi
-        model._period(x, uc, P, n_sub, dt, k1, k2, k3, k4, xt)
+        model._period(x, uc, P, n_sub, dt)
         for j in range(nx):
             if not math.isfinite(x[j]):
                 return k, _DIVERGED
@@ -350,7 +345,7 @@ def _run_one(x, P, n_sub, dt, ts, r, n, u0, delay, rig_lo, rig_hi, z, sigma, qua
     return n, _OK
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _run_batch(X, PM, NSUB, DT, TS, R, N, U0, DELAY, RLO, RHI, Z, SIG, Q, NOISY, Y0,
                FA, FB, FC, FD, FE, XF, A, B, C, D, BV, BU, BAW, HOLD, XLO, XHI, XK, LO, HI, LIM, OUT, ROWS, STATUS):
     for t in nb.prange(X.shape[0]):

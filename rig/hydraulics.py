@@ -25,6 +25,11 @@ Integration: :func:`rk4_steps` is the one classical fixed-step RK4 loop; it take
 side ``f(x, u, P, dx)`` (a jitted function) as its first argument, so numba compiles one
 specialisation per model and caches it on disk (``cache=True`` works for dispatcher arguments).
 
+Every kernel is compiled with numba's ``error_model="numpy"``: a float division by zero gives the
+IEEE inf or nan (which the loops report as a diverged run) instead of a Python ``ZeroDivisionError``
+check before each of the right-hand side's twenty divisions. For non-zero divisors the doubles are
+the same; the checks cost about a sixth of the run time.
+
 Numerical guards, decided once for both models (``rig/MODEL.md``, "Numerical guards"):
 
 * **Contact force clamped at zero.** ``F_env = max(k (x_p − x_c) + c_env v, 0)`` while in contact:
@@ -53,9 +58,10 @@ import numba as nb
 from workbench.rig.params import RigParams
 
 __all__ = [
-    "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "VOLUME_FLOOR_FRACTION", "beta_eff", "oil_bulk_modulus_pa", "chamber_volumes", "contact_force",
-    "end_stop_force", "orifice", "piston_acceleration", "rig_contact_force", "rk4_steps", "smooth_pos",
-    "stribeck_friction", "stribeck_friction_tanh",
+    "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "VOLUME_FLOOR_FRACTION", "air_ratio", "beta_eff",
+    "beta_eff_at", "oil_air_ratio", "oil_bulk_modulus_at", "oil_bulk_modulus_pa", "chamber_volumes", "contact_force",
+    "end_stop_force", "orifice", "piston_acceleration", "piston_acceleration_tanh", "rig_contact_force", "seal_tanh", "rk4_steps", "smooth_pos",
+    "stribeck_friction", "stribeck_friction_tanh", "tanh_ratio", "TANH_SATURATION", "STRIBECK_CUTOFF",
 ]
 
 #: Order of the rig parameter vector the kernels read (all fields of RigParams).
@@ -89,11 +95,16 @@ _XC = KERNEL_INDEX["contact_position_m"]
 ABS_PRESSURE_FLOOR_FRACTION = 1e-3
 #: Floor of a chamber volume, as a fraction of the smaller dead volume.
 VOLUME_FLOOR_FRACTION = 1e-3
+#: ``|x|`` from which ``tanh(x)`` is exactly ±1.0 in double precision (see :func:`tanh_ratio`).
+TANH_SATURATION = 22.0
+#: ``|v| / v_s`` beyond which ``exp(−(v/v_s)²)`` is exactly 0.0 in double precision: √746, where
+#: the square is past 745.2 (half the smallest subnormal, 4.9e-324 = exp(−744.4), rounds to 0).
+STRIBECK_CUTOFF = math.sqrt(746.0)
 
 
 # --- laws on scalars ----------------------------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def smooth_pos(x, w):
     """C1 smooth max(x, 0): exactly 0 for x <= 0, x²/(2w) on (0, w), x − w/2 beyond (w > 0)."""
     if x <= 0.0:
@@ -103,7 +114,7 @@ def smooth_pos(x, w):
     return x - 0.5 * w
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def orifice(dp, ptr):
     """Orifice law with a laminar core, ``dp / (dp² + ptr²)^(1/4)`` (√Pa; ×K gives the flow).
 
@@ -112,7 +123,7 @@ def orifice(dp, ptr):
     return dp / math.sqrt(math.sqrt(dp * dp + ptr * ptr))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def beta_eff(p, beta, alpha, npoly, patm):
     """Effective bulk modulus (Pa) of oil with an entrained-air volume fraction ``alpha`` at ``p_atm``.
 
@@ -120,27 +131,69 @@ def beta_eff(p, beta, alpha, npoly, patm):
     ``p_a = max(p + p_atm, 1e-3 p_atm)`` (``p`` gauge, Pa; the floor is the numerical guard of the
     module docstring).
     """
+    pa, r = air_ratio(p, npoly, patm)
+    return beta_eff_at(pa, r, beta, alpha, npoly)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def air_ratio(p, npoly, patm):
+    """``(p_a, r)`` of :func:`beta_eff`: the floored absolute pressure and ``(p_atm/p_a)^(1/n)``,
+    the air's volume ratio (its one library call, ``pow``)."""
     pa = p + patm
     if pa < ABS_PRESSURE_FLOOR_FRACTION * patm:
         pa = ABS_PRESSURE_FLOOR_FRACTION * patm
-    r = (patm / pa) ** (1.0 / npoly)
+    return pa, (patm / pa) ** (1.0 / npoly)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def beta_eff_at(pa, r, beta, alpha, npoly):
+    """:func:`beta_eff` from the :func:`air_ratio` ``(p_a, r)`` (a kernel computes its library
+    calls first, while few values are live)."""
     return beta * ((1.0 - alpha) + alpha * r) / ((1.0 - alpha) + alpha * r * beta / (npoly * pa))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def tanh_ratio(v, v_reg):
+    """``math.tanh(v / v_reg)`` (``v_reg > 0``), without the division and the library call where the
+    value is exactly ±1.0: ``|v| >= 22 v_reg``.
+
+    1 − tanh(x) < 2e-17 for x >= 19.6, below half the spacing of doubles under 1 (5.6e-17), so
+    tanh is exactly 1.0 there (and glibc returns ±1 for |x| >= 22 without computing). Whether
+    ``v / v_reg`` rounds to a little under or over 22 does not matter: both give 1.0. A test checks
+    the two agree across the threshold. A motor spinning at more than 22 ω_ε (11 rad/s) needs no
+    tanh at all.
+    """
+    lim = TANH_SATURATION * v_reg
+    if v >= lim:
+        return 1.0
+    if v <= -lim:
+        return -1.0
+    return math.tanh(v / v_reg)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def stribeck_friction(v, f_coulomb, f_breakaway, v_stribeck, v_reg, viscous):
     """``[F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v/v_ε) + σ v`` (force or torque, unit of the inputs)."""
-    return stribeck_friction_tanh(v, math.tanh(v / v_reg), f_coulomb, f_breakaway, v_stribeck, viscous)
+    return stribeck_friction_tanh(v, tanh_ratio(v, v_reg), f_coulomb, f_breakaway, v_stribeck, viscous)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def stribeck_friction_tanh(v, tanh_v, f_coulomb, f_breakaway, v_stribeck, viscous):
-    """:func:`stribeck_friction` with ``tanh(v/v_ε)`` given (a caller that needs it too computes it once)."""
-    vr = v / v_stribeck
-    return (f_coulomb + (f_breakaway - f_coulomb) * math.exp(-vr * vr)) * tanh_v + viscous * v
+    """:func:`stribeck_friction` with ``tanh(v/v_ε)`` given (a caller that needs it too computes it once).
+
+    Beyond ``|v| > √746 v_s`` the Stribeck term ``exp(−(v/v_s)²)`` underflows to exactly 0.0 (the
+    rounding of ``v/v_s`` cannot bring the square below 745.2, where it starts to), so the level is
+    exactly ``F_c``: the division and the call are skipped (the same double; a test checks it).
+    """
+    if abs(v) > STRIBECK_CUTOFF * v_stribeck:
+        level = f_coulomb
+    else:
+        vr = v / v_stribeck
+        level = f_coulomb + (f_breakaway - f_coulomb) * math.exp(-vr * vr)
+    return level * tanh_v + viscous * v
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def end_stop_force(xp, v, stroke, k_stop, c_stop):
     """Penalty end stops (N): ``−k_st (x_p − L_s) − c_st v`` beyond L_s, ``−k_st x_p − c_st v`` below 0."""
     if xp > stroke:
@@ -150,7 +203,7 @@ def end_stop_force(xp, v, stroke, k_stop, c_stop):
     return 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def contact_force(xp, v, x_contact, k, c_env):
     """Environment (load-cell) force, N: ``max(k (x_p − x_c) + c_env v, 0)`` in contact, else 0."""
     d = xp - x_contact
@@ -162,7 +215,7 @@ def contact_force(xp, v, x_contact, k, c_env):
 
 # --- blocks on the rig parameter vector ---------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def chamber_volumes(xp, P):
     """``(V_A, V_B)`` in m³: ``V_A0 + A1 x_p`` and ``V_B0 + A2 (L_s − x_p)``, each floored."""
     va = P[_VA0] + P[_A1] * xp
@@ -175,29 +228,53 @@ def chamber_volumes(xp, P):
     return va, vb
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def oil_bulk_modulus_pa(p, P):
     """``β_e(p)`` of the rig's oil at gauge pressure ``p`` (Pa): :func:`beta_eff` with the rig's values."""
     return beta_eff(p, P[_BETA], P[_ALPHA], P[_NPOLY], P[_PATM])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def oil_air_ratio(p, P):
+    """:func:`air_ratio` with the rig's oil: ``(p_a, r)`` for :func:`oil_bulk_modulus_at`."""
+    return air_ratio(p, P[_NPOLY], P[_PATM])
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def oil_bulk_modulus_at(pa, r, P):
+    """:func:`oil_bulk_modulus_pa` from :func:`oil_air_ratio` (the same double)."""
+    return beta_eff_at(pa, r, P[_BETA], P[_ALPHA], P[_NPOLY])
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def rig_contact_force(xp, v, P):
     """:func:`contact_force` with the rig's spring ``k``, damping ``c_env`` and contact ``x_c``."""
     return contact_force(xp, v, P[_XC], P[_K], P[_CENV])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def piston_acceleration(pa, pb, xp, v, P):
     """``dv/dt = (p_A A1 − p_B A2 − F_env − F_fr + F_stop) / m`` (m/s²) with the seal friction law."""
-    ffr = stribeck_friction(v, P[_FC], P[_FS], P[_VST], P[_VE], P[_SIG])
+    return piston_acceleration_tanh(pa, pb, xp, v, seal_tanh(v, P), P)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def seal_tanh(v, P):
+    """``tanh(v/v_ε)`` of the seal friction law (:func:`tanh_ratio` with the rig's ``v_ε``)."""
+    return tanh_ratio(v, P[_VE])
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def piston_acceleration_tanh(pa, pb, xp, v, tanh_v, P):
+    """:func:`piston_acceleration` with :func:`seal_tanh` given (the same double)."""
+    ffr = stribeck_friction_tanh(v, tanh_v, P[_FC], P[_FS], P[_VST], P[_SIG])
     fstop = end_stop_force(xp, v, P[_LS], P[_KST], P[_CST])
     return (pa * P[_A1] - pb * P[_A2] - rig_contact_force(xp, v, P) - ffr + fstop) / P[_M]
 
 
 # --- the integrator -----------------------------------------------------------------------------
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def rk4_steps(f, x, u, P, n_sub, dt, k1, k2, k3, k4, xt):
     """``n_sub`` classical RK4 steps of ``dt`` on ``x`` (in place) with the input ``u`` held.
 

@@ -21,7 +21,8 @@ What the hybrid shares with the valve-controlled rig (:mod:`workbench.rig.valve`
 :mod:`workbench.rig.hydraulics`, the one source of both models: the orifice law, ``pos``, the
 effective bulk modulus, the friction law (seals, and the motor torque T_f above), the chamber
 volumes, the end stops, the contact force ``F_env = max(k (x_p - x_c) + c_env v, 0)`` while
-``x_p > x_c`` (a contact cannot pull) and 0 otherwise, the piston equation and the RK4 loop. The
+``x_p > x_c`` (a contact cannot pull) and 0 otherwise, the piston equation and the RK4 loop (which
+:func:`_period` repeats on scalars, see below). The
 numerical guards (absolute-pressure floor of the air law, chamber-volume floor, contact clamp) are
 decided there and explained in ``rig/MODEL.md``, "Numerical guards".
 
@@ -29,8 +30,10 @@ Integration: classical RK4 with a fixed step ``dt = Ts / n_sub`` (``rig/MODEL.md
 "Integration"). :func:`integrate_period` advances one period (lockstep use by a controller),
 :func:`integrate_open_loop` a whole duty sequence in one call and :func:`integrate_batch` many
 parameter variants in parallel (``prange``). All three call the same per-period routine
-:func:`_period` (itself :func:`workbench.rig.hydraulics.rk4_steps` on :func:`rhs`), so they give
-bit-identical trajectories.
+:func:`_period`, so they give bit-identical trajectories. ``_period`` is
+:func:`workbench.rig.hydraulics.rk4_steps` on :func:`rhs` operation for operation, written on the
+scalars of :func:`derivatives` so that the stages stay in registers instead of scratch arrays
+(about 10 % of the run time; a test checks the two give the same doubles).
 """
 
 from __future__ import annotations
@@ -44,18 +47,21 @@ from workbench.rig.hydraulics import (
     KERNEL_FIELDS,
     KERNEL_INDEX,
     chamber_volumes,
-    oil_bulk_modulus_pa,
+    oil_air_ratio,
+    oil_bulk_modulus_at,
     orifice,
-    piston_acceleration,
+    piston_acceleration_tanh,
     rig_contact_force,
-    rk4_steps,
+    seal_tanh,
     smooth_pos,
     stribeck_friction_tanh,
+    tanh_ratio,
 )
 from workbench.rig.params import RigParams
 
 __all__ = [
-    "KERNEL_FIELDS", "N_STATES", "STATE_NAMES", "pack_params", "rhs", "env_force", "integrate_period",
+    "KERNEL_FIELDS", "N_STATES", "STATE_NAMES", "pack_params", "derivatives", "rhs", "env_force",
+    "integrate_period",
     "integrate_open_loop", "integrate_batch",
 ]
 
@@ -103,21 +109,21 @@ def pack_params(params: RigParams) -> np.ndarray:
     return np.array([getattr(params, name) for name in KERNEL_FIELDS], dtype=np.float64)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def env_force(xp, v, P):
     """Contact (load-cell) force in N: ``max(k (x_p - x_c) + c_env v, 0)`` in contact, else 0."""
     return rig_contact_force(xp, v, P)
 
 
-@nb.njit(cache=True)
-def rhs(x, u, P, dx):
-    """Write dx/dt of the kernel state ``x`` (length >= 6; dx[6] = supply power V_m i) for duty ``u``."""
-    i = x[0]
-    w = x[1]
-    pA = x[2]
-    pB = x[3]
-    xp = x[4]
-    v = x[5]
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def derivatives(i, w, pA, pB, xp, v, u, P):
+    """dx/dt of the states ``(i, w, p_A, p_B, x_p, v)`` for duty ``u``, and the supply power V_m i
+    (W), as a 7-tuple: the right-hand side on scalars, which the RK4 loop keeps in registers."""
+    # the calls into the C library that are always made come first, while few values are live
+    # (every live value is saved around a call): about 5 % of the run time, the same doubles
+    pa_a, r_a = oil_air_ratio(pA, P)
+    pa_b, r_b = oil_air_ratio(pB, P)
+    tv = seal_tanh(v, P)
     us = u
     if us > 1.0:
         us = 1.0
@@ -126,7 +132,7 @@ def rhs(x, u, P, dx):
     vm = P[_VS] * us
     # motor: Coulomb + Stribeck + viscous (the law of the seals) plus the pump's pressure-proportional loss
     dpl = pA - pB
-    tw = math.tanh(w / P[_WE])
+    tw = tanh_ratio(w, P[_WE])
     tf = (stribeck_friction_tanh(w, tw, P[_TC], P[_TS], P[_WS], P[_BM])
           + P[_CHM] * P[_DP] * abs(dpl) * tw)
     di = (vm - P[_R] * i - P[_KE] * w) / P[_L]
@@ -144,12 +150,18 @@ def rhs(x, u, P, dx):
     open_b = smooth_pos(pT - P[_PCV] - pB, wp)
     if open_b != 0.0:
         qcv_b = P[_KCV] * open_b / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
-    s_b = smooth_pos(pA - pB - P[_PPO], wp) / P[_DPPO]
-    if s_b > 1.0:
+    s_b = 0.0
+    pilot_b = smooth_pos(pA - pB - P[_PPO], wp)
+    if pilot_b >= P[_DPPO]:  # fully open: pilot / span >= 1 exactly, so no division
         s_b = 1.0
-    s_a = smooth_pos(pB - pA - P[_PPO], wp) / P[_DPPO]
-    if s_a > 1.0:
+    elif pilot_b != 0.0:
+        s_b = pilot_b / P[_DPPO]
+    s_a = 0.0
+    pilot_a = smooth_pos(pB - pA - P[_PPO], wp)
+    if pilot_a >= P[_DPPO]:
         s_a = 1.0
+    elif pilot_a != 0.0:
+        s_a = pilot_a / P[_DPPO]
     qpo_a = P[_KPO] * s_a * orifice(pA - pT, ptr) if s_a != 0.0 else 0.0
     qpo_b = P[_KPO] * s_b * orifice(pB - pT, ptr) if s_b != 0.0 else 0.0
     qrv_a = P[_KRV] * smooth_pos(pA - P[_PRV], wp)
@@ -158,57 +170,89 @@ def rhs(x, u, P, dx):
     va, vb = chamber_volumes(xp, P)
     qpump = P[_DP] * w
     qleak = (P[_CI] + P[_CC]) * dpl
-    dpa = (oil_bulk_modulus_pa(pA, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
+    dpa = (oil_bulk_modulus_at(pa_a, r_a, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
                                                  - P[_A1] * v)
-    dpb = (oil_bulk_modulus_pa(pB, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
+    dpb = (oil_bulk_modulus_at(pa_b, r_b, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
                                                  + P[_A2] * v)
-    dx[0] = di
-    dx[1] = dw
-    dx[2] = dpa
-    dx[3] = dpb
-    dx[4] = v
-    dx[5] = piston_acceleration(pA, pB, xp, v, P)
-    dx[6] = vm * i
+    return di, dw, dpa, dpb, v, piston_acceleration_tanh(pA, pB, xp, v, tv, P), vm * i
 
 
-@nb.njit(cache=True)
-def _period(x, u, P, n_sub, dt, k1, k2, k3, k4, xt):
-    # one sample period of RK4 with the duty held; x[6] restarts at 0 (energy of this period)
-    x[6] = 0.0
-    rk4_steps(rhs, x, u, P, n_sub, dt, k1, k2, k3, k4, xt)
+@nb.njit(cache=True, error_model="numpy")
+def rhs(x, u, P, dx):
+    """Write dx/dt of the kernel state ``x`` (length >= 6; dx[6] = supply power V_m i) for duty ``u``."""
+    d = derivatives(x[0], x[1], x[2], x[3], x[4], x[5], u, P)
+    dx[0] = d[0]
+    dx[1] = d[1]
+    dx[2] = d[2]
+    dx[3] = d[3]
+    dx[4] = d[4]
+    dx[5] = d[5]
+    dx[6] = d[6]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
+def _period(x, u, P, n_sub, dt):
+    """One sample period: ``n_sub`` classical RK4 steps of ``dt`` on ``x`` (float64[>= 7], in place)
+    with the duty held; ``x[6]`` becomes the supply energy of this period (J).
+
+    The arithmetic of :func:`workbench.rig.hydraulics.rk4_steps` on :func:`rhs`, operation for
+    operation (a test checks the two are bit-identical), with the stages in scalars instead of
+    scratch arrays so that they stay in registers: the loop every hybrid run spends its time in.
+    """
+    i = x[0]
+    w = x[1]
+    pa = x[2]
+    pb = x[3]
+    xp = x[4]
+    v = x[5]
+    e = 0.0
+    h = 0.5 * dt
+    s = dt / 6.0
+    for _ in range(n_sub):
+        a0, a1, a2, a3, a4, a5, a6 = derivatives(i, w, pa, pb, xp, v, u, P)
+        b0, b1, b2, b3, b4, b5, b6 = derivatives(i + h * a0, w + h * a1, pa + h * a2, pb + h * a3, xp + h * a4,
+                                                 v + h * a5, u, P)
+        c0, c1, c2, c3, c4, c5, c6 = derivatives(i + h * b0, w + h * b1, pa + h * b2, pb + h * b3, xp + h * b4,
+                                                 v + h * b5, u, P)
+        d0, d1, d2, d3, d4, d5, d6 = derivatives(i + dt * c0, w + dt * c1, pa + dt * c2, pb + dt * c3,
+                                                 xp + dt * c4, v + dt * c5, u, P)
+        i += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        w += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        pa += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        pb += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        xp += s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        v += s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        e += s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+    x[0] = i
+    x[1] = w
+    x[2] = pa
+    x[3] = pb
+    x[4] = xp
+    x[5] = v
+    x[6] = e
+
+
+@nb.njit(cache=True, error_model="numpy")
 def integrate_period(x, u, P, n_sub, dt):
     """Advance the kernel state ``x`` (float64[7], in place) over one period of ``n_sub`` RK4 steps."""
-    k1 = np.empty(N_KSTATE)
-    k2 = np.empty(N_KSTATE)
-    k3 = np.empty(N_KSTATE)
-    k4 = np.empty(N_KSTATE)
-    xt = np.empty(N_KSTATE)
-    _period(x, u, P, n_sub, dt, k1, k2, k3, k4, xt)
+    _period(x, u, P, n_sub, dt)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def integrate_open_loop(x0, duties, P, n_sub, dt):
     """Integrate a duty sequence from ``x0`` (float64[7]); return the kernel states at the end of
     every period, shape (len(duties), 7) (column 6 = supply energy of that period, J)."""
     n = duties.shape[0]
     out = np.empty((n, N_KSTATE))
     x = x0.copy()
-    k1 = np.empty(N_KSTATE)
-    k2 = np.empty(N_KSTATE)
-    k3 = np.empty(N_KSTATE)
-    k4 = np.empty(N_KSTATE)
-    xt = np.empty(N_KSTATE)
     for k in range(n):
-        _period(x, duties[k], P, n_sub, dt, k1, k2, k3, k4, xt)
+        _period(x, duties[k], P, n_sub, dt)
         for j in range(N_KSTATE):
             out[k, j] = x[j]
     return out
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def integrate_batch(X0, duties, PM, n_sub, dt):
     """Many variants at once: ``X0`` (M, 7), ``PM`` (M, n_params), shared ``duties`` (N,).
 
@@ -220,13 +264,8 @@ def integrate_batch(X0, duties, PM, n_sub, dt):
     for r in nb.prange(m):
         x = X0[r].copy()
         P = PM[r]
-        k1 = np.empty(N_KSTATE)
-        k2 = np.empty(N_KSTATE)
-        k3 = np.empty(N_KSTATE)
-        k4 = np.empty(N_KSTATE)
-        xt = np.empty(N_KSTATE)
         force[r, 0] = env_force(x[4], x[5], P)
         for k in range(n):
-            _period(x, duties[k], P, n_sub, dt, k1, k2, k3, k4, xt)
+            _period(x, duties[k], P, n_sub, dt)
             force[r, k + 1] = env_force(x[4], x[5], P)
     return force

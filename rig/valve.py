@@ -246,7 +246,7 @@ _A2 = KERNEL_INDEX["annulus_area_m2"]
 _N_STATE = 8
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rhs(y, u, prm, dy):
     xv, pa, pb, x, v = y[0], y[1], y[2], y[3], y[4]
     us = min(max(u, -1.0), 1.0)
@@ -270,7 +270,7 @@ def _rhs(y, u, prm, dy):
     dy[7] = max(q_sup - prm[_QP], 0.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _advance(y, u, n_sub, dt, prm):
     """``n_sub`` RK4 steps of ``dt`` (:func:`workbench.rig.hydraulics.rk4_steps`) with ``u`` held."""
     n = y.shape[0]
