@@ -19,7 +19,10 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
   kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
   t(1) / (2 t(2)) of the kernel alone and of the whole call (with the per-case equilibrium set-up);
 * ``validate_stage`` (opt-in): the validate stage function once on a design with the paper's G and F
-  (default scenarios and baselines), compiled (the default) and with the stepped loop forced.
+  (default scenarios and baselines), compiled (the default: each scenario's controllers in one
+  ``run_closed_loop_batch``) and with the stepped loop forced (each of those runs a
+  ``run_closed_loop(compiled=False)``), and the stage's metrics tables of the two compared (bit
+  for bit, and the largest relative difference of a float column).
 
 CPU time is ``time.process_time`` (all threads of the process). Every section records
 ``os.getloadavg()`` before and after it. Writes ``benchmarks/results/rig_throughput.json``
@@ -277,13 +280,27 @@ def validate_stage_section() -> dict:
     from workbench.pipelines.stages.validate import validate
     from workbench.rig import loop
 
+    from workbench.rig import closed_loop
+    from workbench.rig.safety import SafetyLimits, SafetySupervisor
+
     out: dict = {"design": "paper G (Eq. 8) and F (Eq. 9) as a design version", "options": "ValidateOptions()"}
-    real = loop.run_closed_loop
+    real = closed_loop.run_closed_loop_batch
+
+    def forced(cases):
+        # the stage runs every scenario's controllers through run_closed_loop_batch: stepped, each
+        # case is its own run_closed_loop(compiled=False) on the same rig, supervisor and set-points
+        recs = []
+        for c in cases:
+            rig = SimulatedRig(c.params, seed=c.seed, noise=c.noise)
+            sup = SafetySupervisor.from_limits(rig, SafetyLimits() if c.limits is None else c.limits)
+            recs.append(loop.run_closed_loop(sup, c.controller, c.setpoint_n, preload_n=c.preload_n,
+                                             compute_delay_samples=c.compute_delay_samples, compiled=False))
+            rig.close()
+        return recs
+
+    tables: dict = {}
     for mode in ("compiled", "stepped"):
         load0 = os.getloadavg()
-
-        def forced(*a, **kw):
-            return real(*a, **{**kw, "compiled": False})
 
         with tempfile.TemporaryDirectory() as tmp:
             store = Store(Path(tmp) / "store")
@@ -291,16 +308,28 @@ def validate_stage_section() -> dict:
                 d.write_json("controller", controller_dict(paper_g(), paper_f(), 0.01))
                 d.write_json("spec", paper_spec().to_dict())
             if mode == "stepped":
-                loop.run_closed_loop = forced
+                closed_loop.run_closed_loop_batch = forced
             try:
                 c0, w0 = time.process_time(), time.perf_counter()
                 res = validate(store, d.id, ValidateOptions(), force=True)
                 wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             finally:
-                loop.run_closed_loop = real
+                closed_loop.run_closed_loop_batch = real
+            tables[mode] = store.load(res.id).tables["metrics"]
         out[mode] = {"wall_s": wall, "cpu_s": cpu, "status": res.status, "loadavg_before": load0,
                      "loadavg_after": os.getloadavg()}
         print("validate stage", mode, out[mode], file=sys.stderr)
+    out["speedup"] = out["stepped"]["wall_s"] / out["compiled"]["wall_s"]
+    # the metrics table of the stage (every scenario x controller), compiled against stepped
+    a, b = tables["compiled"], tables["stepped"]
+    num = [c for c in a.columns if a[c].dtype.kind == "f"]
+    out["metrics_rows"] = len(a)
+    out["metrics_bit_identical"] = bool(a.equals(b))
+    out["metrics_other_columns_equal"] = bool(a.drop(columns=num).equals(b.drop(columns=num)))
+    rel = {c: float(np.nanmax(np.abs(a[c] - b[c]) / np.maximum(np.abs(b[c]), 1e-300), initial=0.0)) for c in num}
+    out["metrics_max_rel_diff"] = max(rel.values(), default=0.0)
+    out["metrics_columns_not_bit_identical"] = {c: v for c, v in rel.items() if not a[c].equals(b[c])}
+    print("validate stage metrics:", {k: v for k, v in out.items() if k.startswith("metrics")}, file=sys.stderr)
     return out
 
 

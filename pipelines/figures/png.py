@@ -2,9 +2,10 @@
 long traces drawn in the SVG ones (the report zooms and pans them).
 
 Drawing a figure (matplotlib's text layout and rasterising) is most of the time of the report and
-of the validate stage's figures; :func:`render_all` draws a list of built figures side by side in
-forked processes (each child inherits the figures, nothing is pickled but the result), in the
-list's order and with the same bytes as drawing them one by one.
+of the validate stage's figures; :func:`render_all` draws a list of figures side by side in
+forked processes (each child inherits the figures, or the data and the function that builds one,
+nothing is pickled but the result), in the list's order and with the same bytes as drawing them
+one by one.
 """
 
 from __future__ import annotations
@@ -78,8 +79,14 @@ def figure_svg(fig) -> str:
 
 @dataclass(frozen=True)
 class Drawing:
-    """A built matplotlib figure to draw as ``kind`` ``"png"`` (:func:`figure_png` with ``dpi``
-    and ``tight``) or ``"svg"`` (:func:`figure_svg`)."""
+    """A matplotlib figure to draw as ``kind`` ``"png"`` (:func:`figure_png` with ``dpi`` and
+    ``tight``) or ``"svg"`` (:func:`figure_svg`).
+
+    ``fig`` is a built figure, or a function of no arguments that builds one (for instance
+    ``functools.partial(ladder_figure, title, runs)``): then the figure is built where it is drawn,
+    so :func:`render_all` builds it in a forked process too (building, with its text layout, costs
+    about as much as drawing).
+    """
 
     fig: Any
     kind: str = "png"
@@ -90,8 +97,14 @@ class Drawing:
         if self.kind not in ("png", "svg"):
             raise ValueError(f"a figure is drawn as png or svg, not {self.kind!r}")
 
+    @property
+    def deferred(self) -> bool:
+        """Whether the figure is still to be built (``fig`` is its builder)."""
+        return callable(self.fig)
+
     def draw(self) -> bytes | str:
-        return figure_png(self.fig, self.dpi, tight=self.tight) if self.kind == "png" else figure_svg(self.fig)
+        fig = self.fig() if self.deferred else self.fig
+        return figure_png(fig, self.dpi, tight=self.tight) if self.kind == "png" else figure_svg(fig)
 
 
 def _draw(drawings: Sequence[Drawing], i: int) -> bytes | str:
@@ -110,5 +123,6 @@ def render_all(drawings: Sequence[Drawing], *, workers: int | None = None) -> li
         return run_starts(_draw, drawings, [(i,) for i in range(len(drawings))],
                           workers=default_workers() if workers is None else workers)
     finally:
-        for d in drawings:   # drawn in a child, a figure is still open here
-            plt.close(d.fig)
+        for d in drawings:   # drawn in a child, a built figure is still open here
+            if not d.deferred:
+                plt.close(d.fig)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import html
 import logging
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -37,12 +38,15 @@ log = logging.getLogger(__name__)
 
 def figure_png(fig, dpi: int = 100) -> Drawing:
     """A report figure to draw as PNG with the others when the page is rendered (they are laid out
-    by ``tight_layout``: drawn once, not cropped again)."""
+    by ``tight_layout``: drawn once, not cropped again). ``fig`` is a figure or, better, the
+    function of no arguments that builds it (``partial(builder, *args)``): the figures are then built
+    side by side too, where they are drawn."""
     return Drawing(fig, "png", dpi=dpi, tight=False)
 
 
 def figure_svg(fig) -> Drawing:
-    """A report figure to draw as inline SVG with the others when the page is rendered."""
+    """A report figure to draw as inline SVG with the others when the page is rendered (``fig`` as
+    for :func:`figure_png`)."""
     return Drawing(fig, "svg")
 
 STAGE = "report"
@@ -170,36 +174,36 @@ def _design_figures(sec: Section, d: _Design) -> None:
         specs = [s for s in dict.fromkeys(bdf["spec"]) if s != "combined"]
         omegas, phases, comb = intervals_from_frame(bdf, "combined")
         sec.heading("Bounds and the nominal loop on the Nichols chart")
-        sec.figure(figure_png(nichols_chart(omegas, phases, comb, d.w, d.loop,
+        sec.figure(figure_png(partial(nichols_chart, omegas, phases, comb, d.w, d.loop,
                                             title="All bounds combined and the shaped nominal loop L0")),
                    "Nichols chart (closed-loop |T| contours of python-control's nichols_grid, dotted): the "
                    "combined bound of every design frequency as its boundary curve with the forbidden side "
                    "shaded; L0 = G P0 must lie outside every shaded region at the labelled frequencies (rad/s).",
                    fig_id="fig-nichols")
         by_spec = {s: intervals_from_frame(bdf, s)[2] for s in specs}
-        sec.figure(figure_png(nichols_panels(omegas, phases, by_spec, d.w, d.loop)),
+        sec.figure(figure_png(partial(nichols_panels, omegas, phases, by_spec, d.w, d.loop)),
                    "The bound of each spec on its own, with the same nominal loop.", fig_id="fig-nichols-specs")
     tdf = v.tables.get("templates")
     if tdf is not None and len(tdf):
         sec.heading("Templates")
-        sec.figure(figure_png(templates_figure(tdf)),
+        sec.figure(figure_png(partial(templates_figure, tdf)),
                    "Templates: the family's response at each design frequency (the set the bounds are computed "
                    "from).", fig_id="fig-templates")
     samples = d.family.samples(n_edge=10, n_interior=30, rng=np.random.default_rng(1))
     sec.heading("Controller, prefilter and loop")
-    sec.figure(figure_png(bode_loop(d.w, d.G, d.F, d.family.response(d.w, samples), d.family.nominal_response(d.w))),
+    sec.figure(figure_png(partial(bode_loop, d.w, d.G, d.F, d.family.response(d.w, samples), d.family.nominal_response(d.w))),
                "Bode diagrams of G (duty per newton), F and the nominal loop L0, over the plant family's band.",
                fig_id="fig-bode")
     adf = v.tables.get("analysis")
     if adf is not None and len(adf):
         sec.heading("Verification over the family")
-        sec.figure(figure_png(spec_margins_figure(adf)),
+        sec.figure(figure_png(partial(spec_margins_figure, adf)),
                    "Worst case over the family of |T|, |S|, |P S| and |G S| against their bounds (dense check).",
                    fig_id="fig-spec-margins")
     rep = d.check()
-    sec.figure(figure_png(closed_loop_envelopes(rep, with_prefilter=d.F is not None)),
+    sec.figure(figure_png(partial(closed_loop_envelopes, rep, with_prefilter=d.F is not None)),
                "The |F T| band over the family against |Tl| and |Tu|.", fig_id="fig-closed-loop")
-    sec.figure(figure_png(step_envelope(rep)),
+    sec.figure(figure_png(partial(step_envelope, rep)),
                "Step responses of F T over the family (band) against the step responses of Tl and Tu.",
                fig_id="fig-step-band")
 
@@ -384,7 +388,7 @@ def _import_validation(sec: Section, v) -> None:
                        xcorr=tuple(xc["value"]), xcorr_band=float(row["resid_xcorr_band"]),
                        xcorr_n_outside=int(xc["outside"].sum()))
     part = str(row["compared_on"])
-    fig = plot_compare(ProcessModel.from_dict(model), cmp_df["t_s"].to_numpy(), cmp_df["y"].to_numpy(),
+    fig = partial(plot_compare, ProcessModel.from_dict(model), cmp_df["t_s"].to_numpy(), cmp_df["y"].to_numpy(),
                        cmp_df["y_simulated"].to_numpy(), res, float(row["validation_fit_percent"]), part=part,
                        y_label=f"output ({v.manifest.get('record', {}).get('output', '')})")
     sec.svg_figure(figure_svg(fig), f"{row['structure']} simulated on the {part} part {row['validate']} (MATLAB "
@@ -419,14 +423,14 @@ def _identify_figures(sec: Section, fam: dict, lin: _Lineage) -> bool:
         if samples is None:
             continue
         u, y = align_rig_convention(samples["duty"].to_numpy(), samples["force_n"].to_numpy())
-        fig = plot_fit(m.model, u, y, title=f"{m.label}: measured and simulated force (P2, fit "
+        fig = partial(plot_fit, m.model, u, y, title=f"{m.label}: measured and simulated force (P2, fit "
                                             f"{m.model.fit_percent:.1f} %)")
         sec.svg_figure(figure_svg(fig), f"{m.label}: measured against simulated force, the residual, its "
                        "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid)",
                        fig_id=f"fig-fit-{i}")
     frfs = [m.frf for m in family.members]
     sec.heading("Frequency responses")
-    sec.figure(figure_png(plot_frequency_responses([m.model for m in family.members], frfs,
+    sec.figure(figure_png(partial(plot_frequency_responses, [m.model for m in family.members], frfs,
                                                    labels=[m.label for m in family.members])),
                "FRF points of every experiment (± one standard deviation) with its model.", fig_id="fig-frf")
     return True
@@ -564,11 +568,11 @@ def _sweep_section(v) -> Section:
         for i, scenario in enumerate(dict.fromkeys(runs["scenario"])):
             sub = runs[runs["scenario"] == scenario]
             sec.heading(f"Scenario {scenario}")
-            sec.figure(figure_png(violation_figure(sub, params, scenario)),
+            sec.figure(figure_png(partial(violation_figure, sub, params, scenario)),
                        f"{scenario}: the probability that a run violates any spec against each swept parameter "
                        "(quantile bins, each about the same number of runs; bars: 95 % Wilson intervals).",
                        fig_id=f"fig-sweep-violation-{i}")
-            sec.figure(figure_png(worst_cases_figure(sub, worst[worst["scenario"] == scenario], x, y)),
+            sec.figure(figure_png(partial(worst_cases_figure, sub, worst[worst["scenario"] == scenario], x, y)),
                        f"{scenario}: every run against the two most influential parameters ({x}"
                        f"{', ' + y if y else ''}); the worst runs are circled with their sample number.",
                        fig_id=f"fig-sweep-worst-{i}")

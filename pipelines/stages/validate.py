@@ -342,7 +342,7 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
 
 def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu, step: StepFn) -> None:
     """The ladders and envelopes as SVG (long traces: the report zooms them), the comparison as PNG;
-    built here one after the other, drawn side by side (:func:`render_all`)."""
+    built and drawn side by side (:func:`render_all`)."""
     from workbench.pipelines.figures.validate import comparison_figure, envelope_figure, ladder_figure
 
     figures: list[tuple[str, Drawing, str]] = []   # (file name, drawing, caption)
@@ -351,14 +351,14 @@ def _figures(art: Artefacts, scenarios, runs, metrics, ts_s, tl, tu, step: StepF
         title = f"{sc.name}: {sc.stiffness_n_per_m / 1e3:g} kN/m"
         if sc.envelope_check and "qft" in runs[sc.name]:
             _, sp_steps = sc.setpoint(ts_s)
-            fig = envelope_figure(f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"], sp_steps, ts_s,
-                                  tl, tu)
-            figures.append((f"fig_{sc.name}_envelope.svg", Drawing(fig, "svg"),
+            build = functools.partial(envelope_figure, f"{title}, QFT with the Tl/Tu envelope", runs[sc.name]["qft"],
+                                      sp_steps, ts_s, tl, tu)
+            figures.append((f"fig_{sc.name}_envelope.svg", Drawing(build, "svg"),
                             f"{title}: QFT response inside the Tl/Tu step envelope"))
-        fig = ladder_figure(title + " (force against set-point)", runs[sc.name])
-        figures.append((f"fig_{sc.name}.svg", Drawing(fig, "svg"), f"{title}: force against set-point, every controller"))
+        build = functools.partial(ladder_figure, title + " (force against set-point)", runs[sc.name])
+        figures.append((f"fig_{sc.name}.svg", Drawing(build, "svg"), f"{title}: force against set-point, every controller"))
     if (metrics["kind"] == "ladder").any():
-        figures.append(("fig_comparison.png", Drawing(comparison_figure(metrics)),
+        figures.append(("fig_comparison.png", Drawing(functools.partial(comparison_figure, metrics)),
                         "QFT against PID across the stiffness range (ladder)"))
     step("figures", 0.5)
     for (name, _, caption), drawn in zip(figures, render_all([d for _, d, _ in figures]), strict=True):

@@ -47,3 +47,34 @@ def test_render_all_draws_in_forked_processes_the_same_bytes_in_order():
     assert len(plt.get_fignums()) == n_open   # every figure closed in this process too
     with pytest.raises(ValueError, match="png or svg"):
         Drawing(None, "pdf")
+
+
+def _sine_figure(i: int, pids: list | None = None):
+    import os
+
+    from matplotlib.figure import Figure
+
+    if pids is not None:
+        pids.append(os.getpid())
+    fig = Figure(figsize=(3, 2))
+    ax = fig.add_subplot()
+    ax.plot(np.arange(50), np.sin(np.arange(50) * (i + 1) / 7))
+    ax.set_title(f"figure {i}")
+    return fig
+
+
+def test_a_deferred_drawing_is_built_where_it_is_drawn_with_the_same_bytes():
+    """``Drawing(builder)``: render_all builds each figure in the forked child that draws it (the
+    parent builds none), and the bytes equal those of the built figure drawn in this process."""
+    import functools
+    import os
+
+    from workbench.pipelines.figures.png import Drawing, render_all
+
+    built = render_all([Drawing(_sine_figure(i), "svg" if i % 2 else "png", dpi=60) for i in range(4)], workers=1)
+    pids: list[int] = []
+    deferred = [Drawing(functools.partial(_sine_figure, i, pids), "svg" if i % 2 else "png", dpi=60) for i in range(4)]
+    assert all(d.deferred for d in deferred)
+    assert render_all(deferred, workers=2) == built
+    assert pids == []   # built in the children only (their appends stay there)
+    assert render_all(deferred, workers=1) == built and pids == [os.getpid()] * 4   # one worker: built here
