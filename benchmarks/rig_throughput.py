@@ -278,9 +278,7 @@ def validate_stage_section() -> dict:
     from workbench.design.paper import paper_f, paper_g, paper_spec
     from workbench.pipelines.config.campaign import ValidateOptions
     from workbench.pipelines.stages.validate import validate
-    from workbench.rig import loop
-
-    from workbench.rig import closed_loop
+    from workbench.rig import closed_loop, loop
     from workbench.rig.safety import SafetyLimits, SafetySupervisor
 
     out: dict = {"design": "paper G (Eq. 8) and F (Eq. 9) as a design version", "options": "ValidateOptions()"}
