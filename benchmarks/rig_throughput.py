@@ -13,8 +13,9 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
 * ``cold_compile``: first call of every kernel in a subprocess with an empty numba cache;
 * ``closed_loop``: the compiled closed loop (:mod:`workbench.rig.closed_loop`) on the validate
   stage's 20 s ladders at Ts = 10 ms (the paper's QFT G/F and pid75, noise on): the real-time
-  factor of one scenario on one core (wall and CPU time, min of 3; rig start and equilibrium
-  included, controller construction not), against the stepped loop
+  factor of one scenario on one core (wall and CPU time, minimum and median of 15 rounds that
+  interleave both controllers and the plant, each round after a fixed pure-Python calibration loop;
+  rig start and equilibrium included, controller construction not), against the stepped loop
   (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
   kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
   t(1) / (2 t(2)) of the kernel alone and of the whole call (with the per-case equilibrium set-up);
@@ -138,6 +139,19 @@ def solve_ivp_run(p: RigParams, u: np.ndarray, method: str) -> tuple[np.ndarray,
     return force, nfev
 
 
+#: Interleaved rounds of the one-scenario closed-loop timing (each round: every controller and the plant once).
+ROUNDS = 15
+
+
+def _calibration_loop_s() -> float:
+    """A fixed pure-Python loop (this machine's speed of the moment; about 0.11 s when it is fast)."""
+    t0 = time.perf_counter()
+    acc = 0
+    for k in range(3_000_000):
+        acc += k
+    return time.perf_counter() - t0
+
+
 def _scenario_runs():
     """(params, controller factory, set-point, preload, seed) of the validate stage's first ladders."""
     import workbench.pipelines.cli  # noqa: F401  (loads the pipelines package in its import order)
@@ -195,36 +209,55 @@ def closed_loop_section() -> dict:
     out: dict = {"scenario": sc.name, "simulated_s": sim_s, "ts_s": p.ts_s, "n_periods": len(r),
                  "dt_s": p.dt_s, "noise": sc.noise}
     run_closed_loop(SimulatedRig(p, seed=sc.seed), makers["pid75"](), r[:20], preload_n=sc.preload_n)  # compile
-    single = {}
-    for name, make in makers.items():
-        # fresh controllers built before the clock starts (the QFT's discretisation is python-control)
-        fresh = [make() for _ in range(4)]
-
-        def compiled(fresh=fresh):
-            run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh.pop(), r, preload_n=sc.preload_n)
-
-        def stepped(fresh=fresh):
-            run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh.pop(), r, preload_n=sc.preload_n, compiled=False)
-
-        t = timed(compiled)
-        ts_ = timed(stepped, repeats=1)
-        single[name] = {"compiled": t, "stepped": ts_, "real_time_factor_compiled": sim_s / t["wall_s_min"],
-                        "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
-                        # on a loaded machine the process gets a fraction of a core: CPU time is the
-                        # one-core figure (the run is single-threaded)
-                        "real_time_factor_compiled_cpu": sim_s / t["cpu_s_min"],
-                        "real_time_factor_stepped_cpu": sim_s / ts_["cpu_s_min"],
-                        "speedup": ts_["wall_s_min"] / t["wall_s_min"],
-                        "speedup_cpu": ts_["cpu_s_min"] / t["cpu_s_min"]}
-        print("closed loop", name, single[name], file=sys.stderr)
     x0 = np.zeros(kernel.N_KSTATE)
     x0[:6] = operating_point(p, sc.preload_n).state
     u = np.full(len(r), 0.45)
     P = kernel.pack_params(p)
     kernel.integrate_open_loop(x0, u[:5], P, p.n_substeps, p.dt_s)
-    plant = timed(lambda: kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s))
+    # the runs of each controller and of the plant alone interleaved, ROUNDS rounds (this machine's
+    # speed drifts by tens of percent within seconds: the minimum over spread-out rounds is the
+    # speed of the code, the median what a round gave); fresh controllers are built before the
+    # clock starts (the QFT's discretisation is python-control)
+    fresh = {name: [make() for _ in range(ROUNDS)] for name, make in makers.items()}
+    laps: dict[str, dict[str, list[float]]] = {k: {"cpu": [], "wall": []} for k in [*makers, "plant"]}
+    calib: list[float] = []
+    for _ in range(ROUNDS):
+        calib.append(_calibration_loop_s())
+        for name in [*makers, "plant"]:
+            c0, w0 = time.process_time(), time.perf_counter()
+            if name == "plant":
+                kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s)
+            else:
+                run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh[name].pop(), r, preload_n=sc.preload_n)
+            laps[name]["cpu"].append(time.process_time() - c0)
+            laps[name]["wall"].append(time.perf_counter() - w0)
+
+    def summary(name: str) -> dict:
+        cpu, wall = laps[name]["cpu"], laps[name]["wall"]
+        return {"cpu_s_min": min(cpu), "cpu_s_median": statistics.median(cpu), "wall_s_min": min(wall),
+                "wall_s_median": statistics.median(wall), "repeats": len(wall)}
+
+    single = {}
+    for name, make in makers.items():
+        t = summary(name)
+        ts_ = timed(lambda make=make: run_closed_loop(SimulatedRig(p, seed=sc.seed), make(), r,
+                                                      preload_n=sc.preload_n, compiled=False), repeats=1)
+        single[name] = {"compiled": t, "stepped": ts_, "real_time_factor_compiled": sim_s / t["wall_s_min"],
+                        "real_time_factor_compiled_median": sim_s / t["wall_s_median"],
+                        "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
+                        # on a loaded machine the process gets a fraction of a core: CPU time is the
+                        # one-core figure (the run is single-threaded; OpenBLAS threads that spin
+                        # after the QFT's set-up add to it)
+                        "real_time_factor_compiled_cpu": sim_s / t["cpu_s_min"],
+                        "real_time_factor_stepped_cpu": sim_s / ts_["cpu_s_min"],
+                        "speedup": ts_["wall_s_min"] / t["wall_s_min"],
+                        "speedup_cpu": ts_["cpu_s_min"] / t["cpu_s_min"]}
+        print("closed loop", name, single[name], file=sys.stderr)
+    plant = summary("plant")
     plant["real_time_factor"] = sim_s / plant["wall_s_min"]
+    plant["real_time_factor_median"] = sim_s / plant["wall_s_median"]
     plant["real_time_factor_cpu"] = sim_s / plant["cpu_s_min"]
+    out["calibration_loop_s"] = {"min": min(calib), "max": max(calib), "rounds": len(calib)}
     out["one_scenario_one_core"] = single
     out["plant_only_integrate_open_loop"] = plant
     out["goal_real_time_factor"] = 500.0

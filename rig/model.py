@@ -190,6 +190,14 @@ def rhs(x, u, P, dx):
     dx[6] = d[6]
 
 
+#: RK4's stage offsets (stage n evaluates at x + c_n dt k_(n-1)) and weights (k1 + 2 k2 + 2 k3 + k4).
+#: The first offset and the sums start at -0.0, the additive identity of IEEE arithmetic (x + -0.0
+#: is x for every x, signed zeros included), so each stage adds exactly what rk4_steps adds:
+#: 0.5 dt k, dt k, then ((k1 + 2 k2) + 2 k3) + k4.
+_RK4_OFFSET = (-0.0, 0.5, 0.5, 1.0)
+_RK4_WEIGHT = (1.0, 2.0, 2.0, 1.0)
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _period(x, u, P, n_sub, dt):
     """One sample period: ``n_sub`` classical RK4 steps of ``dt`` on ``x`` (float64[>= 7], in place)
@@ -206,23 +214,29 @@ def _period(x, u, P, n_sub, dt):
     xp = x[4]
     v = x[5]
     e = 0.0
-    h = 0.5 * dt
     s = dt / 6.0
     for _ in range(n_sub):
-        a0, a1, a2, a3, a4, a5, a6 = derivatives(i, w, pa, pb, xp, v, u, P)
-        b0, b1, b2, b3, b4, b5, b6 = derivatives(i + h * a0, w + h * a1, pa + h * a2, pb + h * a3, xp + h * a4,
-                                                 v + h * a5, u, P)
-        c0, c1, c2, c3, c4, c5, c6 = derivatives(i + h * b0, w + h * b1, pa + h * b2, pb + h * b3, xp + h * b4,
-                                                 v + h * b5, u, P)
-        d0, d1, d2, d3, d4, d5, d6 = derivatives(i + dt * c0, w + dt * c1, pa + dt * c2, pb + dt * c3,
-                                                 xp + dt * c4, v + dt * c5, u, P)
-        i += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        w += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        pa += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        pb += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        xp += s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        v += s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
-        e += s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+        k0 = k1 = k2 = k3 = k4 = k5 = k6 = 0.0
+        t0 = t1 = t2 = t3 = t4 = t5 = t6 = -0.0
+        for stage in range(4):  # one copy of the right-hand side in the code (it compiles in 3 s, not 11)
+            c = _RK4_OFFSET[stage] * dt
+            k0, k1, k2, k3, k4, k5, k6 = derivatives(i + c * k0, w + c * k1, pa + c * k2, pb + c * k3, xp + c * k4,
+                                                     v + c * k5, u, P)
+            g = _RK4_WEIGHT[stage]
+            t0 += g * k0
+            t1 += g * k1
+            t2 += g * k2
+            t3 += g * k3
+            t4 += g * k4
+            t5 += g * k5
+            t6 += g * k6
+        i += s * t0
+        w += s * t1
+        pa += s * t2
+        pb += s * t3
+        xp += s * t4
+        v += s * t5
+        e += s * t6
     x[0] = i
     x[1] = w
     x[2] = pa

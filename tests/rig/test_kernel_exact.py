@@ -195,3 +195,21 @@ def test_period_is_the_generic_rk4_loop_bit_for_bit() -> None:
         b[6] = 0.0
         hyd.rk4_steps(kernel.rhs, b, float(u), P, q.n_substeps, q.dt_s, *scratch)
         assert np.array_equal(_bits(a), _bits(b))
+
+
+def test_period_from_states_with_exact_zeros_is_the_generic_loop() -> None:
+    """States with exact (signed) zeros, duties ±0, a piston at the contact point and chambers at
+    the tank pressure (valves on their edges): the same bits as the array loop."""
+    q = RigParams()
+    P = kernel.pack_params(q)
+    scratch = [np.empty(kernel.N_KSTATE) for _ in range(5)]
+    starts = [np.zeros(kernel.N_KSTATE), np.array([0.0, -0.0, 0.0, -0.0, q.contact_position_m, -0.0, 0.0]),
+              np.array([-0.0, 0.0, q.tank_pressure_pa, q.tank_pressure_pa, 0.0, 0.0, 0.0])]
+    for x0 in starts:
+        for u in (0.0, -0.0, 0.3):
+            a, b = x0.copy(), x0.copy()
+            for _ in range(20):
+                kernel._period(a, u, P, 3, q.dt_s)
+                b[6] = 0.0
+                hyd.rk4_steps(kernel.rhs, b, u, P, 3, q.dt_s, *scratch)
+                assert np.array_equal(_bits(a), _bits(b)), (x0, u, a, b)
