@@ -45,9 +45,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numba
-import numpy as np
-from scipy.integrate import solve_ivp
+# single-threaded OpenBLAS, as the workbench command runs (workbench.pipelines.cli.app): otherwise
+# the BLAS threads started by the QFT controller's set-up spin on the other core after it
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
 
 from workbench.rig import RigParams, SimulatedRig, prbs, simulate_batch
 from workbench.rig import model as kernel
@@ -246,8 +250,7 @@ def closed_loop_section() -> dict:
                         "real_time_factor_compiled_median": sim_s / t["wall_s_median"],
                         "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
                         # on a loaded machine the process gets a fraction of a core: CPU time is the
-                        # one-core figure (the run is single-threaded; OpenBLAS threads that spin
-                        # after the QFT's set-up add to it)
+                        # one-core figure (the run is single-threaded)
                         "real_time_factor_compiled_cpu": sim_s / t["cpu_s_min"],
                         "real_time_factor_stepped_cpu": sim_s / ts_["cpu_s_min"],
                         "speedup": ts_["wall_s_min"] / t["wall_s_min"],

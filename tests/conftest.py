@@ -23,6 +23,53 @@ import pytest  # noqa: E402
 import scipy.linalg  # noqa: E402
 from scipy.signal import max_len_seq  # noqa: E402
 
+# --- numba's on-disk cache, checked against the sources -------------------------------------------
+
+#: The packages with cached numba kernels. numba keys each cached function on its own source file
+#: only, so a kernel keeps code it inlined from another module of its package (``rig/model.py`` from
+#: ``rig/hydraulics.py``) after that module changed: the tests would run the old code.
+NUMBA_PACKAGES = ("workbench.rig", "workbench.design")
+
+
+def sources_stamp(package_dir: Path) -> str:
+    """SHA-256 over the names and contents of the package's ``.py`` files (sorted)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted(package_dir.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def drop_stale_numba_cache(package_dir: Path) -> bool:
+    """Delete the package's cached kernels (``__pycache__/*.nbi``, ``*.nbc``) unless they were
+    made from the package's current sources; record the sources' stamp. True when it deleted."""
+    cache = package_dir / "__pycache__"
+    stamp = cache / "workbench-numba-sources.sha256"
+    now = sources_stamp(package_dir)
+    if stamp.is_file() and stamp.read_text().strip() == now:
+        return False
+    stale = [*cache.glob("*.nbi"), *cache.glob("*.nbc")] if cache.is_dir() else []
+    for f in stale:
+        f.unlink(missing_ok=True)
+    cache.mkdir(exist_ok=True)
+    stamp.write_text(now + "\n")
+    return bool(stale)
+
+
+def pytest_configure(config) -> None:
+    # once, in the controlling process, before any xdist worker starts (none loads a kernel yet);
+    # with NUMBA_CACHE_DIR set the cache lives elsewhere and is the caller's to manage
+    if hasattr(config, "workerinput") or os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    import importlib.util
+
+    for name in NUMBA_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.origin is not None:
+            drop_stale_numba_cache(Path(spec.origin).parent)
+
+
 # --- shared fixtures: an independently written P2 reference simulator, PRBS inputs, real records ---
 
 
