@@ -11,7 +11,8 @@ Laws on scalars (SI units):
 * :func:`orifice` — the orifice law with a laminar core, ``o(Δp) = Δp / (Δp² + p_tr²)^(1/4)``;
 * :func:`beta_eff` — the effective bulk modulus of oil with entrained air;
 * :func:`stribeck_friction` — the tanh-regularised Coulomb + Stribeck + viscous friction law
-  (the cylinder seals, and the motor/pump friction torque of the hybrid);
+  (the cylinder seals, and the motor/pump friction torque of the hybrid), with :func:`tanh_ratio`,
+  ``tanh(v/v_ε)`` without the library call where it is exactly ±1;
 * :func:`end_stop_force` — the penalty end stops at 0 and ``L_s``;
 * :func:`contact_force` — the environment spring and damper (= the load-cell force).
 
