@@ -46,6 +46,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _calibration import calibration_loop_s  # benchmarks/_calibration.py (this script's folder)
+
 RESULTS = Path(__file__).parent / "results"
 REPO = Path(__file__).resolve().parents[1]
 
@@ -68,14 +70,6 @@ def timed(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
 
 def machine() -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()}
-
-
-def calibration_s() -> float:
-    """Seconds of a fixed pure-Python loop in a fresh interpreter: the speed the machine gives at
-    that moment (on this project's shared virtual machines it varies by tens of percent from one
-    minute to the next, whatever the load average says)."""
-    code = "import time\nt=time.perf_counter()\ns=0\nfor i in range(3_000_000): s+=i*i\nprint(time.perf_counter()-t)"
-    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
 
 
 def _write(name: str, result: dict) -> None:
@@ -213,7 +207,7 @@ def main() -> None:
             run_env = {**env, "WORKBENCH_STORE": str(tmp / f"store-{i}")}
             if args.cold:
                 run_env["NUMBA_CACHE_DIR"] = str(tmp / f"numba-cache-{i}")
-            cal = calibration_s()
+            cal = calibration_loop_s()
             firsts.append((*timed([*wb, "-q", "run", *campaign, "--json"], run_env), cal))
         env["WORKBENCH_STORE"] = str(tmp / "store-0")
         if args.cold:

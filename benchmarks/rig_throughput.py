@@ -14,7 +14,8 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
 * ``closed_loop``: the compiled closed loop (:mod:`workbench.rig.closed_loop`) on the validate
   stage's 20 s ladders at Ts = 10 ms (the paper's QFT G/F and pid75, noise on): the real-time
   factor of one scenario on one core (wall and CPU time, minimum and median of 15 rounds that
-  interleave both controllers and the plant, each round after a fixed pure-Python calibration loop;
+  interleave both controllers and the plant, each round after the calibration loop of
+  ``benchmarks/_calibration.py``;
   rig start and equilibrium included, controller construction not), against the stepped loop
   (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
   kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
@@ -51,6 +52,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
+from _calibration import calibration_loop_s  # noqa: E402  (benchmarks/_calibration.py)
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from workbench.rig import RigParams, SimulatedRig, prbs, simulate_batch
@@ -147,15 +149,6 @@ def solve_ivp_run(p: RigParams, u: np.ndarray, method: str) -> tuple[np.ndarray,
 ROUNDS = 15
 
 
-def _calibration_loop_s() -> float:
-    """A fixed pure-Python loop (this machine's speed of the moment; about 0.11 s when it is fast)."""
-    t0 = time.perf_counter()
-    acc = 0
-    for k in range(3_000_000):
-        acc += k
-    return time.perf_counter() - t0
-
-
 def _scenario_runs():
     """(params, controller factory, set-point, preload, seed) of the validate stage's first ladders."""
     import workbench.pipelines.cli  # noqa: F401  (loads the pipelines package in its import order)
@@ -226,7 +219,7 @@ def closed_loop_section() -> dict:
     laps: dict[str, dict[str, list[float]]] = {k: {"cpu": [], "wall": []} for k in [*makers, "plant"]}
     calib: list[float] = []
     for _ in range(ROUNDS):
-        calib.append(_calibration_loop_s())
+        calib.append(calibration_loop_s())
         for name in [*makers, "plant"]:
             c0, w0 = time.process_time(), time.perf_counter()
             if name == "plant":

@@ -59,10 +59,11 @@ import numba as nb
 from workbench.rig.params import RigParams
 
 __all__ = [
-    "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "VOLUME_FLOOR_FRACTION", "air_ratio", "beta_eff",
-    "beta_eff_at", "oil_air_ratio", "oil_bulk_modulus_at", "oil_bulk_modulus_pa", "chamber_volumes", "contact_force",
-    "end_stop_force", "orifice", "piston_acceleration", "piston_acceleration_tanh", "rig_contact_force", "seal_tanh", "rk4_steps", "smooth_pos",
-    "stribeck_friction", "stribeck_friction_tanh", "tanh_ratio", "TANH_SATURATION", "STRIBECK_CUTOFF",
+    "ABS_PRESSURE_FLOOR_FRACTION", "KERNEL_FIELDS", "KERNEL_INDEX", "STRIBECK_CUTOFF", "TANH_SATURATION",
+    "VOLUME_FLOOR_FRACTION", "air_ratio", "beta_eff", "beta_eff_at", "chamber_volumes", "contact_force",
+    "end_stop_force", "oil_air_ratio", "oil_bulk_modulus_at", "oil_bulk_modulus_pa", "orifice",
+    "piston_acceleration", "piston_acceleration_tanh", "rig_contact_force", "rk4_steps", "seal_tanh",
+    "smooth_pos", "stribeck_friction", "stribeck_friction_tanh", "tanh_ratio",
 ]
 
 #: Order of the rig parameter vector the kernels read (all fields of RigParams).

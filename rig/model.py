@@ -116,6 +116,18 @@ def env_force(xp, v, P):
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
+def _pilot_opening(pilot_pa, span_pa):
+    """Opening in [0, 1] of a POCV whose pilot is ``pilot_pa`` past its crack: ``min(pilot / span,
+    1)``, without the division where the value is known exactly (0 shut, 1 at or past the span,
+    where the quotient is >= 1)."""
+    if pilot_pa >= span_pa:
+        return 1.0
+    if pilot_pa == 0.0:
+        return 0.0
+    return pilot_pa / span_pa
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def derivatives(i, w, pA, pB, xp, v, u, P):
     """dx/dt of the states ``(i, w, p_A, p_B, x_p, v)`` for duty ``u``, and the supply power V_m i
     (W), as a 7-tuple: the right-hand side on scalars, which the RK4 loop keeps in registers."""
@@ -150,18 +162,8 @@ def derivatives(i, w, pA, pB, xp, v, u, P):
     open_b = smooth_pos(pT - P[_PCV] - pB, wp)
     if open_b != 0.0:
         qcv_b = P[_KCV] * open_b / math.sqrt(math.sqrt((pT - pB) ** 2 + ptr * ptr))
-    s_b = 0.0
-    pilot_b = smooth_pos(pA - pB - P[_PPO], wp)
-    if pilot_b >= P[_DPPO]:  # fully open: pilot / span >= 1 exactly, so no division
-        s_b = 1.0
-    elif pilot_b != 0.0:
-        s_b = pilot_b / P[_DPPO]
-    s_a = 0.0
-    pilot_a = smooth_pos(pB - pA - P[_PPO], wp)
-    if pilot_a >= P[_DPPO]:
-        s_a = 1.0
-    elif pilot_a != 0.0:
-        s_a = pilot_a / P[_DPPO]
+    s_b = _pilot_opening(smooth_pos(pA - pB - P[_PPO], wp), P[_DPPO])
+    s_a = _pilot_opening(smooth_pos(pB - pA - P[_PPO], wp), P[_DPPO])
     qpo_a = P[_KPO] * s_a * orifice(pA - pT, ptr) if s_a != 0.0 else 0.0
     qpo_b = P[_KPO] * s_b * orifice(pB - pT, ptr) if s_b != 0.0 else 0.0
     qrv_a = P[_KRV] * smooth_pos(pA - P[_PRV], wp)
@@ -170,10 +172,10 @@ def derivatives(i, w, pA, pB, xp, v, u, P):
     va, vb = chamber_volumes(xp, P)
     qpump = P[_DP] * w
     qleak = (P[_CI] + P[_CC]) * dpl
-    dpa = (oil_bulk_modulus_at(pa_a, r_a, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a - qrv_a
-                                                 - P[_A1] * v)
-    dpb = (oil_bulk_modulus_at(pa_b, r_b, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b - qrv_b
-                                                 + P[_A2] * v)
+    dpa = (oil_bulk_modulus_at(pa_a, r_a, P) / va) * (qpump - qleak - P[_CE] * (pA - pT) + qcv_a - qpo_a
+                                                      - qrv_a - P[_A1] * v)
+    dpb = (oil_bulk_modulus_at(pa_b, r_b, P) / vb) * (-qpump + qleak - P[_CE] * (pB - pT) + qcv_b - qpo_b
+                                                      - qrv_b + P[_A2] * v)
     return di, dw, dpa, dpb, v, piston_acceleration_tanh(pA, pB, xp, v, tv, P), vm * i
 
 

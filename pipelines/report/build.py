@@ -175,7 +175,7 @@ def _design_figures(sec: Section, d: _Design) -> None:
         omegas, phases, comb = intervals_from_frame(bdf, "combined")
         sec.heading("Bounds and the nominal loop on the Nichols chart")
         sec.figure(figure_png(partial(nichols_chart, omegas, phases, comb, d.w, d.loop,
-                                            title="All bounds combined and the shaped nominal loop L0")),
+                                      title="All bounds combined and the shaped nominal loop L0")),
                    "Nichols chart (closed-loop |T| contours of python-control's nichols_grid, dotted): the "
                    "combined bound of every design frequency as its boundary curve with the forbidden side "
                    "shaded; L0 = G P0 must lie outside every shaded region at the labelled frequencies (rad/s).",
@@ -191,7 +191,8 @@ def _design_figures(sec: Section, d: _Design) -> None:
                    "from).", fig_id="fig-templates")
     samples = d.family.samples(n_edge=10, n_interior=30, rng=np.random.default_rng(1))
     sec.heading("Controller, prefilter and loop")
-    sec.figure(figure_png(partial(bode_loop, d.w, d.G, d.F, d.family.response(d.w, samples), d.family.nominal_response(d.w))),
+    sec.figure(figure_png(partial(bode_loop, d.w, d.G, d.F, d.family.response(d.w, samples),
+                                  d.family.nominal_response(d.w))),
                "Bode diagrams of G (duty per newton), F and the nominal loop L0, over the plant family's band.",
                fig_id="fig-bode")
     adf = v.tables.get("analysis")
@@ -389,8 +390,8 @@ def _import_validation(sec: Section, v) -> None:
                        xcorr_n_outside=int(xc["outside"].sum()))
     part = str(row["compared_on"])
     fig = partial(plot_compare, ProcessModel.from_dict(model), cmp_df["t_s"].to_numpy(), cmp_df["y"].to_numpy(),
-                       cmp_df["y_simulated"].to_numpy(), res, float(row["validation_fit_percent"]), part=part,
-                       y_label=f"output ({v.manifest.get('record', {}).get('output', '')})")
+                  cmp_df["y_simulated"].to_numpy(), res, float(row["validation_fit_percent"]), part=part,
+                  y_label=f"output ({v.manifest.get('record', {}).get('output', '')})")
     sec.svg_figure(figure_svg(fig), f"{row['structure']} simulated on the {part} part {row['validate']} (MATLAB "
                    f"compare: NRMSE fit {number(float(row['validation_fit_percent']))} %), the residual, its "
                    "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid)",
@@ -424,14 +425,14 @@ def _identify_figures(sec: Section, fam: dict, lin: _Lineage) -> bool:
             continue
         u, y = align_rig_convention(samples["duty"].to_numpy(), samples["force_n"].to_numpy())
         fig = partial(plot_fit, m.model, u, y, title=f"{m.label}: measured and simulated force (P2, fit "
-                                            f"{m.model.fit_percent:.1f} %)")
+                                                     f"{m.model.fit_percent:.1f} %)")
         sec.svg_figure(figure_svg(fig), f"{m.label}: measured against simulated force, the residual, its "
                        "autocorrelation and its cross-correlation with the input with 99 % bands (MATLAB resid)",
                        fig_id=f"fig-fit-{i}")
     frfs = [m.frf for m in family.members]
     sec.heading("Frequency responses")
     sec.figure(figure_png(partial(plot_frequency_responses, [m.model for m in family.members], frfs,
-                                                   labels=[m.label for m in family.members])),
+                                  labels=[m.label for m in family.members])),
                "FRF points of every experiment (± one standard deviation) with its model.", fig_id="fig-frf")
     return True
 

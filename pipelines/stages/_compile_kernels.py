@@ -5,13 +5,15 @@ from __future__ import annotations
 
 
 def compile_kernels() -> None:
-    """Compute the bounds of a small problem (the paper's family at two frequencies, every spec),
-    call the loop shaping's stability test, print ``design``, then run a short closed-loop batch (the paper's G/F and a PID, 0.2 s): every kernel of
-    :data:`workbench.pipelines.stages.warmup.KERNELS` is called with the argument types of a real
-    design and validation, and cached) and print ``validate``."""
+    """Call every kernel of :data:`workbench.pipelines.stages.warmup.KERNELS` with the argument
+    types of a real design and validation, so that numba caches them, in the order the campaign
+    needs them: the bounds of a small problem (the paper's family at two frequencies, every spec)
+    and the loop shaping's stability test, then ``design`` is printed; a short closed-loop batch
+    (the paper's G/F and a PID, 0.2 s), then ``validate``."""
     import numpy as np
 
     from workbench.design import QftController, bounds, discretise_filter, templates
+    from workbench.design.loopshape_objective import _stable_rows
     from workbench.design.paper import paper_f, paper_family, paper_g, paper_spec
     from workbench.design.pid import PidController
     from workbench.rig import RigParams
@@ -22,15 +24,13 @@ def compile_kernels() -> None:
     w = sorted(spec.omegas_rad_s)
     tpl = templates(paper_family(), [w[0], w[-1]], n_edge=20, n_interior=10, max_refine=0)
     bounds(tpl, spec)
-    from workbench.design.loopshape_objective import _stable_rows
-
     _stable_rows(np.ones((2, 3)), np.ones((2, 4)), np.ones((1, 2)), np.ones((1, 3)), 0.1)
     print("design", flush=True)   # the design stage may start (warmup.wait("design"))
     p = RigParams()
     lim = (p.duty_min, p.duty_max)
-    controllers: list[ExportsStateSpace] = [QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s),
-                                 duty_limits=lim),
-                   PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
+    controllers: list[ExportsStateSpace] = [
+        QftController(discretise_filter(paper_g(), p.ts_s), discretise_filter(paper_f(), p.ts_s), duty_limits=lim),
+        PidController.from_paper("pid75", p.ts_s, duty_limits=lim)]
     run_closed_loop_batch([LoopCase(p, c, np.full(20, 5000.0), 5000.0) for c in controllers])
     print("validate", flush=True)
 

@@ -39,7 +39,12 @@ KERNELS: dict[str, tuple[str, ...]] = {"workbench.design._bounds": ("_quad_kerne
 #: which covers what this module imports, must not include the rig's closed loop it compiles).
 COMPILER = "workbench.pipelines.stages._compile_kernels"
 
+#: The phases of the background compilation, in its order: the script prints each name when
+#: that phase's kernels are in the cache.
+PHASES = ("design", "validate")
+
 _proc: subprocess.Popen | None = None
+_done: set[str] = set()   # the phases the running compilation has reported
 
 
 def _index_files(source: Path, kernel: str) -> list[Path]:
@@ -74,23 +79,16 @@ def cache_is_cold() -> bool:
 
 def start() -> bool:
     """Launch the background compilation if the kernels' cache is cold; True if launched."""
-    global _proc
+    global _proc, _done
     if _proc is not None and _proc.poll() is None:
         return True
     if not cache_is_cold():
         return False
-    global _done
     _done = set()
     _proc = subprocess.Popen([sys.executable, "-m", COMPILER], stdin=subprocess.DEVNULL,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     log.info("numba cache cold: compiling the design's kernels in the background (pid %d)", _proc.pid)
     return True
-
-
-#: The phases of the background compilation, in its order: the script prints each name when
-#: that phase's kernels are in the cache.
-PHASES = ("design", "validate")
-_done: set[str] = set()
 
 
 def wait(phase: str = "validate") -> float:

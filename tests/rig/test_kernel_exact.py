@@ -98,7 +98,7 @@ def _states(q: RigParams, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     and sliding, out of contact, against either end stop; duties in and beyond ±1."""
     rng = np.random.default_rng(seed)
     we, ws = q.motor_friction_reg_speed_rad_s, q.motor_stribeck_speed_rad_s
-    w_marks = np.array([0.0, 22.0 * we, hyd.STRIBECK_CUTOFF * ws])
+    w_marks = np.array([0.0, hyd.TANH_SATURATION * we, hyd.STRIBECK_CUTOFF * ws])
     w = np.where(rng.random(n) < 0.5, rng.uniform(-400.0, 400.0, n),
                  rng.choice(w_marks, n) * (1.0 + rng.uniform(-1e-6, 1e-6, n)) * rng.choice([-1.0, 1.0], n))
     p = rng.uniform(-0.9e5, 8.5e6, (n, 2))
@@ -124,7 +124,8 @@ def test_rhs_is_the_equations_bit_for_bit(k: float) -> None:
     assert np.array_equal(_bits(got), _bits(want))
     # every shortcut was taken and every full path computed somewhere in the sample
     we, ws = q.motor_friction_reg_speed_rad_s, q.motor_stribeck_speed_rad_s
-    assert (np.abs(x[:, 1]) >= 22.0 * we).any() and (np.abs(x[:, 1]) < 22.0 * we).any()
+    sat = hyd.TANH_SATURATION * we
+    assert (np.abs(x[:, 1]) >= sat).any() and (np.abs(x[:, 1]) < sat).any()
     assert (np.abs(x[:, 1]) > hyd.STRIBECK_CUTOFF * ws).any() and (np.abs(x[:, 1]) < hyd.STRIBECK_CUTOFF * ws).any()
     pilot = x[:, 2] - x[:, 3] - q.pocv_pilot_crack_pa
     assert (pilot <= 0).any() and (pilot > q.pocv_pilot_span_pa + q.valve_smoothing_pa).any()
@@ -154,13 +155,13 @@ def _friction_kernel(v, fc, fs, vs, ve, sig):
 
 @pytest.mark.parametrize("v_reg", [0.5, 1e-3, 3.7e-2, 1e-4, 7.0])
 def test_tanh_shortcut_is_exact_across_its_threshold(v_reg: float) -> None:
-    ratio = np.concatenate([np.linspace(18.0, 26.0, 40001), 22.0 + np.arange(-200, 201) * 1e-15,
+    ratio = np.concatenate([np.linspace(18.0, 26.0, 40001), hyd.TANH_SATURATION + np.arange(-200, 201) * 1e-15,
                             [0.0, 1e-300, 0.3, 5.0, 1e6, np.inf]])
     for v in np.concatenate([ratio * v_reg, -ratio * v_reg, [np.nan]]):
         got, want = _tanh_ratio(v, v_reg), _tanh_plain(v, v_reg)
         assert _bits(got) == _bits(want) or (math.isnan(got) and math.isnan(want)), (v, got, want)
     # and the library agrees that the value is exactly 1 from 22 on (the premise of the shortcut)
-    assert math.tanh(22.0) == 1.0 and math.tanh(19.7) == 1.0
+    assert math.tanh(hyd.TANH_SATURATION) == 1.0 and math.tanh(19.7) == 1.0
 
 
 @pytest.mark.parametrize("law", [
