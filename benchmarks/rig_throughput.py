@@ -18,8 +18,9 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
   ``benchmarks/_calibration.py``;
   rig start and equilibrium included, controller construction not), against the stepped loop
   (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
-  kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads: parallel efficiency
-  t(1) / (2 t(2)) of the kernel alone and of the whole call (with the per-case equilibrium set-up);
+  kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads, alternately, 3 rounds, the
+  minimum of each: parallel efficiency t(1) / (2 t(2)) of the kernel alone and of the whole call
+  (with the per-case equilibrium set-up);
 * ``validate_stage`` (opt-in): the validate stage function once on a design with the paper's G and F
   (default scenarios and baselines), compiled (the default: each scenario's controllers in one
   ``run_closed_loop_batch``) and with the stepped loop forced (each of those runs a
@@ -147,6 +148,8 @@ def solve_ivp_run(p: RigParams, u: np.ndarray, method: str) -> tuple[np.ndarray,
 
 #: Interleaved rounds of the one-scenario closed-loop timing (each round: every controller and the plant once).
 ROUNDS = 15
+#: Alternating rounds of the batch kernel on 1 and on 2 threads.
+BATCH_ROUNDS = 3
 
 
 def _scenario_runs():
@@ -272,13 +275,19 @@ def closed_loop_section() -> dict:
     batch = {"n_cases": len(cases), "simulated_s_total": sum(len(c.setpoint_n) for c in cases) * p.ts_s}
     closed_loop._run_batch = timed_kernel
     try:
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            kernel_s.clear()
-            c0, w0 = time.process_time(), time.perf_counter()
-            closed_loop.run_closed_loop_batch(cases)
-            batch[f"threads_{threads}"] = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0],
-                                           "cpu_s_total": time.process_time() - c0}
+        # 1 and 2 threads alternately, BATCH_ROUNDS times, the minimum of each (as for one scenario:
+        # a single pair of timings can straddle a change of the machine's speed)
+        for _ in range(BATCH_ROUNDS):
+            for threads in (1, 2):
+                numba.set_num_threads(threads)
+                kernel_s.clear()
+                c0, w0 = time.process_time(), time.perf_counter()
+                closed_loop.run_closed_loop_batch(cases)
+                lap = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0],
+                       "cpu_s_total": time.process_time() - c0}
+                best = batch.get(f"threads_{threads}")
+                batch[f"threads_{threads}"] = lap if best is None else {k: min(v, lap[k]) for k, v in best.items()}
+        batch["rounds"] = BATCH_ROUNDS
     finally:
         closed_loop._run_batch = inner
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
