@@ -14,13 +14,14 @@ Measured (noise off unless said, start at rest at 5 kN, k = 50 kN/m, the identif
 * ``closed_loop``: the compiled closed loop (:mod:`workbench.rig.closed_loop`) on the validate
   stage's 20 s ladders at Ts = 10 ms (the paper's QFT G/F and pid75, noise on): the real-time
   factor of one scenario on one core (wall and CPU time, minimum and median of 15 rounds that
-  interleave both controllers and the plant, each round after the calibration loop of
-  ``benchmarks/_calibration.py``;
-  rig start and equilibrium included, controller construction not), against the stepped loop
-  (``compiled=False``) and against the plant alone (``integrate_open_loop``, the bound); the batch
-  kernel (``run_closed_loop_batch``) on 1 and on 2 numba threads, alternately, 3 rounds, the
-  minimum of each: parallel efficiency t(1) / (2 t(2)) of the kernel alone and of the whole call
-  (with the per-case equilibrium set-up);
+  interleave both controllers and the plant in a rotating order, each round after the
+  calibration loop of ``benchmarks/_calibration.py``;
+  rig start and equilibrium included, controller construction not; the kernel call alone is timed
+  inside each run too), against the stepped loop (``compiled=False``) and against the plant alone
+  (``integrate_open_loop``, the bound); the batch kernel (``run_closed_loop_batch``) on 1 and on 2
+  numba threads, alternately, 7 rounds, the minimum of each: parallel efficiency t(1) / (2 t(2))
+  of the kernel alone and of the whole call (with the per-case equilibrium set-up), each round's
+  own, and the same for a trivially parallel loop timed in the same rounds (the control);
 * ``validate_stage`` (opt-in): the validate stage function once on a design with the paper's G and F
   (default scenarios and baselines), compiled (the default: each scenario's controllers in one
   ``run_closed_loop_batch``) and with the stepped loop forced (each of those runs a
@@ -149,7 +150,7 @@ def solve_ivp_run(p: RigParams, u: np.ndarray, method: str) -> tuple[np.ndarray,
 #: Interleaved rounds of the one-scenario closed-loop timing (each round: every controller and the plant once).
 ROUNDS = 15
 #: Alternating rounds of the batch kernel on 1 and on 2 threads.
-BATCH_ROUNDS = 3
+BATCH_ROUNDS = 7
 
 
 def _scenario_runs():
@@ -186,16 +187,12 @@ def _control_prange(n: int, m: int) -> np.ndarray:
     return out
 
 
-def _control_efficiency() -> float:
-    _control_prange(2, 10)
-    wall = {}
-    for threads in (1, 2):
-        numba.set_num_threads(threads)
-        w0 = time.perf_counter()
-        _control_prange(4, 4_000_000)
-        wall[threads] = time.perf_counter() - w0
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return wall[1] / (2 * wall[2])
+def _control_wall_s(threads: int) -> float:
+    """Wall time of the trivially parallel loop on ``threads`` numba threads."""
+    numba.set_num_threads(threads)
+    w0 = time.perf_counter()
+    _control_prange(4, 2_000_000)
+    return time.perf_counter() - w0
 
 
 def closed_loop_section() -> dict:
@@ -219,18 +216,37 @@ def closed_loop_section() -> dict:
     # speed of the code, the median what a round gave); fresh controllers are built before the
     # clock starts (the QFT's discretisation is python-control)
     fresh = {name: [make() for _ in range(ROUNDS)] for name, make in makers.items()}
-    laps: dict[str, dict[str, list[float]]] = {k: {"cpu": [], "wall": []} for k in [*makers, "plant"]}
+    laps: dict[str, dict[str, list[float]]] = {k: {"cpu": [], "wall": [], "kernel": []} for k in [*makers, "plant"]}
     calib: list[float] = []
-    for _ in range(ROUNDS):
-        calib.append(calibration_loop_s())
-        for name in [*makers, "plant"]:
-            c0, w0 = time.process_time(), time.perf_counter()
-            if name == "plant":
-                kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s)
-            else:
-                run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh[name].pop(), r, preload_n=sc.preload_n)
-            laps[name]["cpu"].append(time.process_time() - c0)
-            laps[name]["wall"].append(time.perf_counter() - w0)
+    # the kernel call alone (closed_loop._run_one) timed inside each run: the rest of the run is
+    # its Python set-up (rig start, equilibrium, controller realisation) and the recording
+    one = closed_loop._run_one
+    kernel_s: list[float] = []
+
+    def timed_one(*args):
+        w0 = time.perf_counter()
+        res = one(*args)
+        kernel_s.append(time.perf_counter() - w0)
+        return res
+
+    closed_loop._run_one = timed_one
+    try:
+        names = [*makers, "plant"]
+        for i in range(ROUNDS):
+            calib.append(calibration_loop_s())
+            # the order rotates, so that no run always comes right after the calibration subprocess
+            for name in names[i % len(names):] + names[:i % len(names)]:
+                kernel_s.clear()
+                c0, w0 = time.process_time(), time.perf_counter()
+                if name == "plant":
+                    kernel.integrate_open_loop(x0, u, P, p.n_substeps, p.dt_s)
+                else:
+                    run_closed_loop(SimulatedRig(p, seed=sc.seed), fresh[name].pop(), r, preload_n=sc.preload_n)
+                laps[name]["cpu"].append(time.process_time() - c0)
+                laps[name]["wall"].append(time.perf_counter() - w0)
+                laps[name]["kernel"].append(kernel_s[0] if kernel_s else laps[name]["wall"][-1])
+    finally:
+        closed_loop._run_one = one
 
     def summary(name: str) -> dict:
         cpu, wall = laps[name]["cpu"], laps[name]["wall"]
@@ -244,6 +260,10 @@ def closed_loop_section() -> dict:
                                                       preload_n=sc.preload_n, compiled=False), repeats=1)
         single[name] = {"compiled": t, "stepped": ts_, "real_time_factor_compiled": sim_s / t["wall_s_min"],
                         "real_time_factor_compiled_median": sim_s / t["wall_s_median"],
+                        # the kernel call alone, without the run's Python set-up and recording
+                        "real_time_factor_kernel": sim_s / min(laps[name]["kernel"]),
+                        "python_overhead_s_median": statistics.median(
+                            w - k for w, k in zip(laps[name]["wall"], laps[name]["kernel"], strict=True)),
                         "real_time_factor_stepped": sim_s / ts_["wall_s_min"],
                         # on a loaded machine the process gets a fraction of a core: CPU time is the
                         # one-core figure (the run is single-threaded)
@@ -276,8 +296,14 @@ def closed_loop_section() -> dict:
     closed_loop._run_batch = timed_kernel
     try:
         # 1 and 2 threads alternately, BATCH_ROUNDS times, the minimum of each (as for one scenario:
-        # a single pair of timings can straddle a change of the machine's speed)
+        # a single pair of timings can straddle a change of the machine's speed); each round also
+        # times a trivially parallel loop on 1 and 2 threads, the control: whether the machine
+        # gave this process two whole cores at that moment
+        _control_prange(2, 10)
+        control: dict[int, list[float]] = {1: [], 2: []}
+        paired: list[float] = []
         for _ in range(BATCH_ROUNDS):
+            kernel_round = {}
             for threads in (1, 2):
                 numba.set_num_threads(threads)
                 kernel_s.clear()
@@ -285,8 +311,11 @@ def closed_loop_section() -> dict:
                 closed_loop.run_closed_loop_batch(cases)
                 lap = {"wall_s_total": time.perf_counter() - w0, "wall_s_kernel": kernel_s[0],
                        "cpu_s_total": time.process_time() - c0}
+                kernel_round[threads] = kernel_s[0]
                 best = batch.get(f"threads_{threads}")
                 batch[f"threads_{threads}"] = lap if best is None else {k: min(v, lap[k]) for k, v in best.items()}
+                control[threads].append(_control_wall_s(threads))
+            paired.append(kernel_round[1] / (2 * kernel_round[2]))
         batch["rounds"] = BATCH_ROUNDS
     finally:
         closed_loop._run_batch = inner
@@ -298,9 +327,13 @@ def closed_loop_section() -> dict:
     # efficiency above is the scaling, meaningful only on an otherwise idle machine
     batch["cpu_ratio_1_over_2_threads"] = t1["cpu_s_total"] / t2["cpu_s_total"]
     batch["goal_parallel_efficiency"] = 0.9
-    # the same measure for a trivially parallel loop: far below 1 means the machine is busy and
-    # the wall-time efficiencies above say nothing about the kernel
-    batch["control_trivial_prange_parallel_efficiency"] = _control_efficiency()
+    # each round's own efficiency (its 1- and 2-thread kernel timings), next to the minimum-based one
+    batch["parallel_efficiency_kernel_per_round"] = paired
+    # the same measure for a trivially parallel loop, timed in the same rounds: far below 1 means
+    # the machine was busy and the wall-time efficiencies above say nothing about the kernel
+    batch["control_trivial_prange_parallel_efficiency"] = min(control[1]) / (2 * min(control[2]))
+    batch["control_trivial_prange_parallel_efficiency_per_round"] = [
+        a / (2 * b) for a, b in zip(control[1], control[2], strict=True)]
     print("closed loop batch", batch, file=sys.stderr)
     out["batch"] = batch
     out["loadavg_before"] = load0

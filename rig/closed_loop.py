@@ -44,6 +44,7 @@ kernels in parallel (numba ``prange``), each case giving what :func:`run_closed_
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from collections.abc import Mapping, Sequence
@@ -83,8 +84,7 @@ def _array(name: str, value: Any, shape: tuple[int, ...], *, allow_inf: bool = F
     a = np.array(value, dtype=float)
     if a.shape != shape:
         raise RigParamError(name, f"shape {a.shape}", f"an array of shape {shape}")
-    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
-    if np.any(bad):
+    if np.isnan(a).any() if allow_inf else not np.isfinite(a).all():
         raise RigParamError(name, "non-finite values", "finite values" + (" (or +-inf)" if allow_inf else ""))
     a.setflags(write=False)
     return a
@@ -156,7 +156,7 @@ class ControllerStateSpace:
             raise RigParamError("hold", f"shape {hold.shape}, dtype {hold.dtype}", f"a bool array of shape {(n,)}")
         hold.setflags(write=False)
         object.__setattr__(self, "hold", hold)
-        if np.any(self.x_min > self.x_max):
+        if (self.x_min > self.x_max).any():
             raise RigParamError("x_min", self.x_min.tolist(), "<= x_max element-wise")
 
     @classmethod
@@ -388,7 +388,7 @@ class _Job:
         self.u0 = 0.0
         self.breach_unsat = 0.0
 
-    @property
+    @functools.cached_property
     def rig(self) -> SupportsCompiledLoop:
         rig = self.sup.rig
         if not isinstance(rig, SupportsCompiledLoop):

@@ -249,15 +249,16 @@ def run_closed_loop(rig: Rig, controller: Controller, setpoint_n: np.ndarray, *,
     sup = _supervise(rig, supervisor)
     ts = sup.ts_s
     pace = realtime and not sup.paced
+    exporting = controller if isinstance(controller, ExportsStateSpace) else None
     can_compile = (not pace and sup.limits.watchdog_s is None and sup.tripped is None
-                   and isinstance(sup.rig, SupportsCompiledLoop) and isinstance(controller, ExportsStateSpace))
+                   and isinstance(sup.rig, SupportsCompiledLoop) and exporting is not None)
     if compiled and not can_compile:
         raise RigParamError("compiled", compiled, "False or None unless the rig supports the compiled loop, the "
                             "controller has to_state_space(), realtime is off and there is no watchdog")
-    if can_compile and compiled is not False and isinstance(controller, ExportsStateSpace):
+    if can_compile and compiled is not False and exporting is not None:
         from workbench.rig.closed_loop import run_compiled
 
-        rec = run_compiled(sup, controller, r, preload_n=preload_n, compute_delay_samples=compute_delay_samples)
+        rec = run_compiled(sup, exporting, r, preload_n=preload_n, compute_delay_samples=compute_delay_samples)
         if progress is not None:
             progress(len(rec) - 1, n)
         return rec

@@ -29,6 +29,7 @@ watchdog measures the controller's computation time, so leave it off there.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import numbers
@@ -172,17 +173,30 @@ class SafetySupervisor:
             raise AttributeError(f"{type(self.rig).__name__} has no equilibrium_duty")
         return self.rig.equilibrium_duty
 
+    # What the wrapped rig implements, checked once: a runtime protocol check costs 5-10 us on
+    # Python 3.11 (every member looked up on the instance) and a run asks several times.
+    @functools.cached_property
+    def _counting_rig(self) -> CountsSamples | None:
+        return self.rig if isinstance(self.rig, CountsSamples) else None
+
+    @functools.cached_property
+    def _self_paced_rig(self) -> SelfPaced | None:
+        return self.rig if isinstance(self.rig, SelfPaced) else None
+
     @property
     def n_late(self) -> int:
-        return int(self.rig.n_late) if isinstance(self.rig, CountsSamples) else 0
+        rig = self._counting_rig
+        return 0 if rig is None else int(rig.n_late)
 
     @property
     def n_missing(self) -> int:
-        return int(self.rig.n_missing) if isinstance(self.rig, CountsSamples) else 0
+        rig = self._counting_rig
+        return 0 if rig is None else int(rig.n_missing)
 
     @property
     def paced(self) -> bool:
-        return bool(self.rig.paced) if isinstance(self.rig, SelfPaced) else False
+        rig = self._self_paced_rig
+        return False if rig is None else bool(rig.paced)
 
     def start(self, preload_n: float) -> Sample:
         with self._lock:
