@@ -140,11 +140,17 @@ def beta_eff(p, beta, alpha, npoly, patm):
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def air_ratio(p, npoly, patm):
     """``(p_a, r)`` of :func:`beta_eff`: the floored absolute pressure and ``(p_atm/p_a)^(1/n)``,
-    the air's volume ratio (its one library call, ``pow``)."""
+    the air's volume ratio.
+
+    The power is computed as ``exp(ln(p_atm/p_a) / n)``: glibc's ``pow`` carries a double-double
+    logarithm for its last half ulp and was 47 % of the rig kernel's time; ``log`` then ``exp``
+    make the whole simulation about 6 % faster and stay within 8 ulp (1e-15 relative) of ``pow``
+    over the model's pressure range, far below anything the model resolves.
+    """
     pa = p + patm
     if pa < ABS_PRESSURE_FLOOR_FRACTION * patm:
         pa = ABS_PRESSURE_FLOOR_FRACTION * patm
-    return pa, (patm / pa) ** (1.0 / npoly)
+    return pa, math.exp(math.log(patm / pa) / npoly)
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")

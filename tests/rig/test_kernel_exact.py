@@ -42,7 +42,7 @@ def _orifice(dp: float, ptr: float) -> float:
 def _beta(p: float, q: RigParams) -> float:
     patm = q.atmospheric_pressure_pa
     pa = max(p + patm, hyd.ABS_PRESSURE_FLOOR_FRACTION * patm)
-    r = (patm / pa) ** (1.0 / q.polytropic_index)
+    r = math.exp(math.log(patm / pa) / q.polytropic_index)
     a = q.air_fraction
     return q.bulk_modulus_pa * ((1.0 - a) + a * r) / ((1.0 - a) + a * r * q.bulk_modulus_pa / (q.polytropic_index * pa))
 
