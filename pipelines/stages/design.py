@@ -260,16 +260,23 @@ def _notes(report, report_paper) -> list[str]:
 def check_command(store: Store, *, family: str, controller: str, spec: str, n_omega: int):
     """``workbench design check``: any family with any controller (``paper`` for the published one,
     a design version, or a controller TOML: :mod:`workbench.pipelines.config.controller`)."""
+    G, F = controller_pair(store, controller)
+    return check_controllers(store, family=family, G=G, F=F, spec=spec, n_omega=n_omega)
+
+
+def controller_pair(store: Store, ref: str):
+    """(G, F or None) of a controller reference as ``workbench design check --controller`` and the
+    studio take it: 'paper' (the published G and F), a controller TOML
+    (:func:`workbench.pipelines.config.controller.load_controller`; a discrete one by its
+    continuous inverse-Tustin form), or a design version."""
     from workbench.pipelines.config.controller import is_controller_file, load_controller
 
-    if controller == "paper":
-        G, F = paper_controllers()
-    elif is_controller_file(controller):
-        cf = load_controller(controller)
-        G, F = cf.G, cf.F
-    else:
-        G, F = controller_tfs(design_version(store, controller).json["controller"])
-    return check_controllers(store, family=family, G=G, F=F, spec=spec, n_omega=n_omega)
+    if ref == "paper":
+        return paper_controllers()
+    if is_controller_file(ref):
+        cf = load_controller(ref)
+        return cf.G, cf.F
+    return controller_tfs(design_version(store, ref).json["controller"])
 
 
 def design_version(store: Store, ref: str):

@@ -223,21 +223,6 @@ def compare_side(store, v) -> dict[str, Any]:
     return side
 
 
-def start_controllers(store, ref: str):
-    """(G, F or None) of ``ref`` as ``workbench design check --controller`` takes it: 'paper', a
-    controller TOML (:func:`workbench.pipelines.config.controller.load_controller`; a discrete one
-    by its continuous inverse-Tustin form), or a design version."""
-    from workbench.pipelines.config.controller import is_controller_file, load_controller
-    from workbench.pipelines.stages.design import controller_tfs, design_version, paper_controllers
-
-    if ref == "paper":
-        return paper_controllers()
-    if is_controller_file(ref):
-        cf = load_controller(ref)
-        return cf.G, cf.F
-    return controller_tfs(design_version(store, ref).json["controller"])
-
-
 def check_problem_refs(store, family: str, spec: str, controller: str) -> None:
     """A clear :class:`PipelineError` now (not at the first request) for a family, spec or
     controller that does not exist: a missing file, an unknown version."""
@@ -551,7 +536,9 @@ def create_app(store_root: Path | str, token: str | None = None, *, family: str 
             family = family or defaults["family"]
             spec = spec or defaults["spec"]
             ctrl = controller or defaults["controller"]
-            G, F = guarded(lambda: start_controllers(st(), ctrl))
+            from workbench.pipelines.stages.design import controller_pair
+
+            G, F = guarded(lambda: controller_pair(st(), ctrl))
         p = problem_of(family, spec)
         coeffs = {name: tf_coeffs(tf) for name, tf in (("G", G), ("F", F)) if tf is not None}
         polys: dict[str, dict[str, list[float]] | None] = {"F": None}
