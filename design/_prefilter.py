@@ -24,7 +24,7 @@ from scipy import optimize, signal
 from scipy.stats import qmc
 
 from workbench.design import timeresp
-from workbench.design._check import CheckGrid, CheckReport, check, step_response, tf_coeffs
+from workbench.design._check import CheckGrid, CheckReport, _model_step, check, step_responses, tf_coeffs
 from workbench.design._starts import run_starts
 from workbench.design.errors import DesignError, SpecError
 from workbench.design.family import PlantFamily
@@ -148,21 +148,23 @@ def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n
     lo_db = 20 * np.log10(tr.tl_mag(w)) - tdb.min(axis=1) + band_margin_db
     # time domain: step responses of T for a subset of plants (corners first)
     tu_num, tu_den, tl_num, tl_den = tr.models()
-    tl_ts = timeresp.settling_time(np.linspace(0, 100, 20001),
-                                   step_response(tl_num, tl_den, np.linspace(0, 100, 20001)), 0, 1)
+    # the tracking models' responses depend on the spec alone: the check's cache (read-only arrays)
+    tl_key = (tuple(map(float, tl_num)), tuple(map(float, tl_den)))
+    tu_key = (tuple(map(float, tu_num)), tuple(map(float, tu_den)))
+    tl_ts = timeresp.settling_time(np.linspace(0, 100, 20001), _model_step(*tl_key, 100.0, 20001), 0, 1)
     t_end = 3 * max(tl_ts, tr.settling_time_s or 0.0)
     t = np.linspace(0, t_end, n_t)
     dt = t[1] - t[0]
-    y_l = step_response(tl_num, tl_den, t)
-    y_u = step_response(tu_num, tu_den, t)
+    y_l = _model_step(*tl_key, float(t_end), n_t)
+    y_u = _model_step(*tu_key, float(t_end), n_t)
     n = len(next(iter(samples.values())))
     corner = family.corner_mask(samples)
     idx = np.concatenate([np.nonzero(corner)[0], np.nonzero(~corner)[0][::max(1, n // n_time_plants)]])
     idx = idx[:n_time_plants]
     num_p, den_p = family.polys(samples)
-    ty = np.array([step_response(np.polymul(num_g, num_p[j]),
-                                 np.polyadd(np.polymul(den_g, den_p[j]), np.polymul(num_g, num_p[j])), t)
-                   for j in idx])
+    num_t = [np.polymul(num_g, num_p[j]) for j in idx]  # T = G P / (1 + G P) of each plant
+    ty = step_responses(num_t, [np.polyadd(np.polymul(den_g, den_p[j]), n_j) for j, n_j in zip(idx, num_t, strict=True)],
+                        t)
     # "impulse" of T steps: filter the step of T through F <=> step of F T
     n_z, n_p, n_c = n_real_zeros, n_real_poles, n_complex_poles
     lo_f, hi_f = math.log10(w_design.min()), math.log10(w_max) + 0.5
