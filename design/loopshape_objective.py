@@ -180,9 +180,7 @@ def stable(prob: LoopProblem, num: np.ndarray, den: np.ndarray) -> np.ndarray:
     if not prob.has_tf or B == 0:
         return np.ones(B, dtype=bool)
     sigma = max(prob.sigma, 1e-9)
-    m, n = num.shape[1], den.shape[1]
-    if (len(prob.decay_den) != len(prob.decay_plants)    # characteristic polynomials of unequal
-            or m + prob.decay_num.shape[1] > n + prob.decay_den.shape[1]):   # degree: their roots
+    if not _routh_applies(prob, num.shape[1], den.shape[1]):   # polynomials of unequal degree: roots
         return np.array([all(np.max(np.real(np.roots(np.polyadd(np.convolve(den[b], d_p),
                                                                  np.convolve(num[b], n_p))))) < -sigma
                              for n_p, d_p in prob.decay_plants) for b in range(B)], dtype=bool)
@@ -190,32 +188,63 @@ def stable(prob: LoopProblem, num: np.ndarray, den: np.ndarray) -> np.ndarray:
                         prob.decay_num, prob.decay_den, sigma)
 
 
+def _routh_applies(prob: LoopProblem, m: int, n: int) -> bool:
+    """Whether the compiled Routh test takes controllers of ``m`` numerator and ``n`` denominator
+    coefficients on the problem's decay plants: every characteristic polynomial of one degree."""
+    return (len(prob.decay_den) == len(prob.decay_plants)
+            and m + prob.decay_num.shape[1] <= n + prob.decay_den.shape[1])
+
+
 @nb.njit(cache=True)
 def _stable_rows(num: np.ndarray, den: np.ndarray, plant_num: np.ndarray, plant_den: np.ndarray,
                  sigma: float) -> np.ndarray:   # pragma: no cover  (compiled)
     """For each controller row: den d_p + num n_p Hurwitz-shifted by sigma for every plant
     (rows of plant_num / plant_den, equal lengths, numerators left-padded with zeros)."""
-    B, m = num.shape
-    n = den.shape[1]
+    B = num.shape[0]
+    out = np.ones(B, dtype=np.bool_)
+    c = np.empty(den.shape[1] + plant_den.shape[1] - 1)
+    for b in range(B):
+        out[b] = _stable_row(num[b], den[b], plant_num, plant_den, sigma, c)
+    return out
+
+
+@nb.njit(cache=True)
+def _first_stable(num: np.ndarray, den: np.ndarray, factors: np.ndarray, plant_num: np.ndarray,
+                  plant_den: np.ndarray, sigma: float) -> int:   # pragma: no cover  (compiled)
+    """The first g for which the controller ``num * factors[g] / den`` passes :func:`_stable_rows`'
+    test, -1 if none: the rows of ``_stable_rows(num * factors[:, None], den, ...)`` in order,
+    stopping at the first stable one (the same products, the same test)."""
+    c = np.empty(den.shape[0] + plant_den.shape[1] - 1)
+    row = np.empty(num.shape[0])
+    for g in range(factors.shape[0]):
+        for i in range(num.shape[0]):
+            row[i] = num[i] * factors[g]
+        if _stable_row(row, den, plant_num, plant_den, sigma, c):
+            return g
+    return -1
+
+
+@nb.njit(cache=True)
+def _stable_row(num: np.ndarray, den: np.ndarray, plant_num: np.ndarray, plant_den: np.ndarray, sigma: float,
+                c: np.ndarray) -> bool:   # pragma: no cover  (compiled)
+    """den d_p + num n_p Hurwitz-shifted by sigma for every plant (``c``: scratch of the degree + 1)."""
+    m = num.shape[0]
+    n = den.shape[0]
     P, lp = plant_num.shape
     ld = plant_den.shape[1]
     deg = n + ld - 2
-    out = np.ones(B, dtype=np.bool_)
-    c = np.empty(deg + 1)
-    for b in range(B):
-        for p in range(P):
-            c[:] = 0.0
-            for i in range(n):
-                for k in range(ld):
-                    c[i + k] += den[b, i] * plant_den[p, k]
-            off = deg + 1 - (m + lp - 1)
-            for i in range(m):
-                for k in range(lp):
-                    c[off + i + k] += num[b, i] * plant_num[p, k]
-            if not _hurwitz_shifted(c, sigma):
-                out[b] = False
-                break
-    return out
+    for p in range(P):
+        c[:] = 0.0
+        for i in range(n):
+            for k in range(ld):
+                c[i + k] += den[i] * plant_den[p, k]
+        off = deg + 1 - (m + lp - 1)
+        for i in range(m):
+            for k in range(lp):
+                c[off + i + k] += num[i] * plant_num[p, k]
+        if not _hurwitz_shifted(c, sigma):
+            return False
+    return True
 
 
 @nb.njit(cache=True)
@@ -333,13 +362,20 @@ def _lowest_stable_gain(prob: LoopProblem, num: np.ndarray, den: np.ndarray, rea
                         gap: np.ndarray, margin_db: float, limit: float) -> float:
     """The gain (dB) of one shape's lowest admissible gap (of the first ``limit``) whose loop is
     stable, NaN if none: what the batched rounds of :func:`evaluate` find for that row (the same
-    arithmetic on the same numbers), with every gap tested in one call."""
+    arithmetic on the same numbers), the gaps tested in one compiled call that stops at the first
+    stable one."""
     pos = np.nonzero(gap)[0]
     if limit < len(pos):
         pos = pos[:int(limit)]
     if not len(pos):
         return math.nan
     k_db = _gap_gain_db(reach[pos], nxt[pos], margin_db)
+    if not prob.has_tf:
+        return float(k_db[0])
+    if _routh_applies(prob, num.shape[1], den.shape[1]):   # the gaps in order, up to the first stable one
+        g = _first_stable(np.ascontiguousarray(num[0], dtype=float), np.ascontiguousarray(den[0], dtype=float),
+                          _gain_factor(k_db), prob.decay_num, prob.decay_den, max(prob.sigma, 1e-9))
+        return float(k_db[g]) if g >= 0 else math.nan
     ok = np.nonzero(stable(prob, num * _gain_factor(k_db)[:, None], np.repeat(den, len(pos), axis=0)))[0]
     return float(k_db[ok[0]]) if len(ok) else math.nan
 

@@ -15,7 +15,8 @@ def test_a_cold_cache_is_filled_in_the_background_and_then_seen_as_warm(tmp_path
     assert warmup.start()           # already running: not a second one
     assert warmup.wait("design") > 0 and warmup.wait("design") == 0.0   # the design's kernels first
     names = {p.name.split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
-    assert {"_bounds._quad_kernel", "_bounds._tracking_kernel", "loopshape_objective._stable_rows"} <= names
+    assert {"_bounds._quad_kernel", "_bounds._tracking_kernel", "loopshape_objective._stable_rows",
+            "loopshape_objective._first_stable"} <= names
     warmup.wait("validate")         # then the rest: the process has ended
     assert warmup.wait() == 0.0 and warmup._proc is None
     names = {p.name.split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
