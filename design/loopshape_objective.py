@@ -285,8 +285,9 @@ def _hurwitz_shifted(c: np.ndarray, sigma: float) -> bool:   # pragma: no cover 
 
 
 def _gain_factor(k_db: np.ndarray) -> np.ndarray:
-    # scalar powers: numpy's vectorised power can differ from the scalar one in the last bit
-    return np.array([10 ** (k / 20) for k in k_db])
+    # scalar powers: numpy's vectorised power can differ from the scalar one in the last bit; on
+    # Python floats (the same C pow as numpy's scalars, a third faster)
+    return np.array([10 ** (k / 20) for k in k_db.tolist()])
 
 
 def _least_violation(lo: np.ndarray, hi: np.ndarray, n_valid: int) -> float:
