@@ -135,6 +135,20 @@ def _model_step(num: tuple[float, ...], den: tuple[float, ...], t_end_s: float, 
     return y
 
 
+def tracking_steps(tr: Tracking, n_t: int, t_end_s: float | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, y_l, y_u)``: the step responses of the tracking models Tl and Tu on ``n_t`` points
+    from 0 to ``t_end_s`` (default three times the larger of Tl's 2 % settling time and the
+    spec's), read-only and kept (:func:`_model_step`): the window in which the check and the
+    prefilter judge a step of F T."""
+    tu_num, tu_den, tl_num, tl_den = tr.models()
+    tl_key = (tuple(map(float, tl_num)), tuple(map(float, tl_den)))
+    tl_s = timeresp.settling_time(np.linspace(0, 100, 20001), _model_step(*tl_key, 100.0, 20001), 0, 1)
+    t_end = t_end_s if t_end_s is not None else 3 * max(tl_s, tr.settling_time_s or 0.0)
+    return (np.linspace(0, t_end, n_t), _model_step(*tl_key, float(t_end), n_t),
+            _model_step(tuple(map(float, tu_num)), tuple(map(float, tu_den)), float(t_end), n_t))
+
+
 def step_responses(nums: Sequence[np.ndarray], dens: Sequence[np.ndarray], t: np.ndarray) -> np.ndarray:
     """Step responses (len(nums), len(t)) of the systems ``nums[k]/dens[k]`` on the uniform grid
     ``t`` starting at 0: for each, the numbers of ``scipy.signal.step((num, den), T=t)``, computed
@@ -366,13 +380,8 @@ def _step_rows(grid: CheckGrid, G: control.TransferFunction, F: control.Transfer
         pick = rest[np.linspace(0, len(rest) - 1, max(0, n_step_plants - n_corner)).astype(int)]
         order = np.concatenate([order[:n_corner], pick])
     order = order[re[order] < -1e-9]
-    tu_num, tu_den, tl_num, tl_den = tr.models()
-    tl_key = (tuple(map(float, tl_num)), tuple(map(float, tl_den)))
-    tl_s = timeresp.settling_time(np.linspace(0, 100, 20001), _model_step(*tl_key, 100.0, 20001), 0, 1)
-    t_end = t_end_s if t_end_s is not None else 3 * max(tl_s, tr.settling_time_s or 0.0)
-    t = np.linspace(0, t_end, n_t)
-    y_l = _model_step(*tl_key, float(t_end), n_t).copy()
-    y_u = _model_step(tuple(map(float, tu_num)), tuple(map(float, tu_den)), float(t_end), n_t).copy()
+    t, y_l, y_u = tracking_steps(tr, n_t, t_end_s)
+    y_l, y_u = y_l.copy(), y_u.copy()
     num_g, den_g = tf_coeffs(G)
     num_f, den_f = tf_coeffs(F)
     assert grid.polys is not None

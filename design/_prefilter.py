@@ -23,8 +23,7 @@ import numpy as np
 from scipy import optimize, signal
 from scipy.stats import qmc
 
-from workbench.design import timeresp
-from workbench.design._check import CheckGrid, CheckReport, _model_step, check, step_responses, tf_coeffs
+from workbench.design._check import CheckGrid, CheckReport, check, step_responses, tf_coeffs, tracking_steps
 from workbench.design._starts import run_starts
 from workbench.design.errors import DesignError, SpecError
 from workbench.design.family import PlantFamily
@@ -147,16 +146,8 @@ def prefilter(family: PlantFamily, G: control.TransferFunction, spec: Spec, *, n
     hi_db = 20 * np.log10(tr.tu_mag(w)) - tdb.max(axis=1) - band_margin_db
     lo_db = 20 * np.log10(tr.tl_mag(w)) - tdb.min(axis=1) + band_margin_db
     # time domain: step responses of T for a subset of plants (corners first)
-    tu_num, tu_den, tl_num, tl_den = tr.models()
-    # the tracking models' responses depend on the spec alone: the check's cache (read-only arrays)
-    tl_key = (tuple(map(float, tl_num)), tuple(map(float, tl_den)))
-    tu_key = (tuple(map(float, tu_num)), tuple(map(float, tu_den)))
-    tl_ts = timeresp.settling_time(np.linspace(0, 100, 20001), _model_step(*tl_key, 100.0, 20001), 0, 1)
-    t_end = 3 * max(tl_ts, tr.settling_time_s or 0.0)
-    t = np.linspace(0, t_end, n_t)
+    t, y_l, y_u = tracking_steps(tr, n_t)   # the check's window and its kept responses
     dt = t[1] - t[0]
-    y_l = _model_step(*tl_key, float(t_end), n_t)
-    y_u = _model_step(*tu_key, float(t_end), n_t)
     n = len(next(iter(samples.values())))
     corner = family.corner_mask(samples)
     idx = np.concatenate([np.nonzero(corner)[0], np.nonzero(~corner)[0][::max(1, n // n_time_plants)]])
