@@ -323,6 +323,27 @@ def test_bulk_modulus_is_the_series_compliance_of_oil_and_air() -> None:
     assert 0.0 < floor < 1e3
 
 
+@nb.njit
+def _air_ratios(p, npoly, patm):
+    out = np.empty_like(p)
+    for j in range(p.shape[0]):
+        out[j] = hyd.air_ratio(p[j], npoly, patm)[1]
+    return out
+
+
+def test_air_ratio_is_the_polytropic_power_to_a_few_ulp() -> None:
+    """The air law's ``(p_atm/p_a)^(1/n)``, computed as ``exp(ln(p_atm/p_a)/n)``, against the power
+    itself from the pressure floor to 40 MPa: within 8 ulp, as ``hydraulics.air_ratio`` states."""
+    p0 = RigParams()
+    patm = p0.atmospheric_pressure_pa
+    gauge = np.concatenate([np.linspace(-patm, 0.0, 100001), np.geomspace(1.0, 4e7, 200001)])
+    for n in (p0.polytropic_index, 1.0, 1.2, 2.0):
+        got = _air_ratios(gauge, n, patm)
+        pa = np.maximum(gauge + patm, hyd.ABS_PRESSURE_FLOOR_FRACTION * patm)
+        want = np.array([(patm / a) ** (1.0 / n) for a in pa.tolist()])
+        assert np.all(np.abs(got - want) <= 8 * np.spacing(want)), n
+
+
 def test_stribeck_friction_limits() -> None:
     fc, fs, vs, ve, sig = 50.0, 80.0, 5e-3, 1e-3, 1500.0
     assert hyd.stribeck_friction(0.0, fc, fs, vs, ve, sig) == 0.0
